@@ -1,0 +1,5 @@
+# One folder per component under test; each folder owns its CMakeLists.
+add_subdirectory(drivers)
+add_subdirectory(storage)
+add_subdirectory(server)
+add_subdirectory(e2e)
