@@ -1,1 +1,2 @@
-# clients
+add_subdirectory(cellctl)
+add_subdirectory(python)

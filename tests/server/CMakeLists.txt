@@ -1,1 +1,3 @@
-# Tests of server
+cell_add_test(test_server_operations SOURCES test_server_operations.cpp LIBS cellsrv_cell)
+cell_add_test(test_server_api SOURCES test_server_api.cpp LIBS cellsrv_api cellsrv_storage)
+cell_add_test(test_server_config SOURCES test_server_config.cpp LIBS cellsrv_app_config)

@@ -1,0 +1,53 @@
+#include "server/api/server.h"
+
+#include <fmt/format.h>
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <spdlog/spdlog.h>
+
+#include "server/api/services.h"
+
+namespace cellsrv::api {
+
+ApiServer::ApiServer(Cell& cell, const std::string& listen_address)
+    : cell_(cell),
+      cell_service_(std::make_unique<CellServiceImpl>(cell)),
+      operations_service_(std::make_unique<OperationsServiceImpl>(cell)) {
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  int port = 0;
+  builder.AddListeningPort(listen_address, grpc::InsecureServerCredentials(), &port);
+  builder.RegisterService(cell_service_.get());
+  builder.RegisterService(operations_service_.get());
+  server_ = builder.BuildAndStart();
+  if (!server_ || port == 0) {
+    throw Error(ErrorCode::kUnavailable, "LISTEN_FAILED",
+                fmt::format("cannot listen on '{}' (in use, or not a local address?)",
+                            listen_address),
+                "listen_address");
+  }
+  const auto colon = listen_address.rfind(':');
+  address_ = fmt::format("{}:{}", listen_address.substr(0, colon), port);
+  server_->GetHealthCheckService()->SetServingStatus(true);
+}
+
+ApiServer::~ApiServer() { Shutdown(std::chrono::milliseconds(0)); }
+
+std::shared_ptr<grpc::Channel> ApiServer::InProcessChannel() {
+  return server_->InProcessChannel(grpc::ChannelArguments());
+}
+
+void ApiServer::Shutdown(std::chrono::milliseconds drain) {
+  if (shut_down_) return;
+  shut_down_ = true;
+  server_->GetHealthCheckService()->SetServingStatus(false);
+  // Operations first: a running operation winds down (the robot stops) before its watchers go.
+  cell_.Shutdown();
+  server_->Shutdown(std::chrono::system_clock::now() + drain);
+  server_->Wait();
+}
+
+void ApiServer::Wait() { server_->Wait(); }
+
+}  // namespace cellsrv::api

@@ -1,0 +1,27 @@
+#pragma once
+
+// cell-server configuration: defaults, then the TOML file (--config), then command-line flags.
+
+#include <string>
+#include <vector>
+
+namespace cellsrv::app {
+
+struct ServerConfig {
+  std::string listen_address = "127.0.0.1:50051";  ///< host:port; port 0 picks a free port.
+  std::string data_dir = "./var";                  ///< Holds cell.sqlite3 and backups/.
+  std::string cell_kind = "mock";                  ///< "mock" or "hardware".
+  std::string log_level = "info";                  ///< trace, debug, info, warn, error.
+  int shutdown_drain_ms = 5000;  ///< In-flight calls get this long after SIGTERM.
+  std::string ready_file;        ///< If set, the bound address is written here once serving.
+};
+
+/// Parses argv. Returns false with `exit_code` set when the process should exit at once
+/// (--help, --version, or an error, which is printed to stderr naming the key or flag).
+bool ParseConfig(int argc, const char* const* argv, ServerConfig& config, int& exit_code);
+
+/// Reads a TOML configuration file over `config`; throws std::runtime_error naming the file,
+/// the key and the problem.
+void LoadConfigFile(const std::string& path, ServerConfig& config);
+
+}  // namespace cellsrv::app

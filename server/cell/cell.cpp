@@ -1,0 +1,118 @@
+#include "server/cell/cell.h"
+
+#include <ctime>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "cellsrv/storage/database.h"
+#include "cellsrv/storage/errors.h"
+#include "server/cell/version.h"
+
+namespace cellsrv {
+
+CellKind ParseCellKind(const std::string& text) {
+  if (text == "mock") return CellKind::kMock;
+  if (text == "hardware") return CellKind::kHardware;
+  throw Error(ErrorCode::kInvalidArgument, "UNKNOWN_CELL_KIND",
+              fmt::format("cell kind must be 'mock' or 'hardware', got '{}'", text), "cell_kind");
+}
+
+const char* CellKindName(CellKind kind) { return kind == CellKind::kMock ? "mock" : "hardware"; }
+
+void ValidateResourceId(const std::string& id, const std::string& field) {
+  auto fail = [&](const char* why) {
+    throw Error(ErrorCode::kInvalidArgument, "INVALID_RESOURCE_ID",
+                fmt::format("{} '{}' is not a valid resource id: {}", field, id, why), field);
+  };
+  if (id.empty()) fail("it is empty");
+  if (id.size() > 63) fail("it is longer than 63 characters");
+  if (id.front() < 'a' || id.front() > 'z') fail("it must start with a lower-case letter");
+  if (id.back() == '-') fail("it must not end with '-'");
+  for (char c : id) {
+    if (!((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '-')) {
+      fail("only lower-case letters, digits and '-' are allowed");
+    }
+  }
+}
+
+const char* Cell::version() { return kCellServerVersion; }
+
+Cell::Cell(const Options& options, std::unique_ptr<storage::Database> database)
+    : options_(options),
+      start_time_(std::chrono::system_clock::now()),
+      database_(std::move(database)),
+      database_path_(database_->path()) {}
+
+Cell::~Cell() { Shutdown(); }
+
+int Cell::database_schema_version() {
+  return WithDatabase([](storage::Database& db) { return db.schema_version(); });
+}
+
+CellStatus Cell::Status() const {
+  CellStatus status;
+  status.running_operations = operations_.Running();
+  status.motion_operation = operations_.MotionOperation();
+  if (operations_.shutting_down()) {
+    status.mode = CellMode::kShuttingDown;
+  } else if (!status.running_operations.empty()) {
+    status.mode = CellMode::kBusy;
+  }
+  return status;
+}
+
+OperationSnapshot Cell::StartBackup(const std::string& requested_id) {
+  std::string id = requested_id;
+  if (id.empty()) {
+    const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+    std::tm utc{};
+    gmtime_r(&now, &utc);
+    char stamp[32];
+    std::strftime(stamp, sizeof stamp, "cell-%Y%m%d-%H%M%S", &utc);
+    id = stamp;
+  }
+  ValidateResourceId(id, "backup_id");
+  const auto dir = options_.data_dir / "backups";
+  const auto dest = dir / (id + ".sqlite3");
+  if (std::filesystem::exists(dest)) {
+    throw Error(ErrorCode::kAlreadyExists, "BACKUP_EXISTS",
+                fmt::format("backup '{}' exists already at {}", id, dest.string()), "backup_id");
+  }
+  return operations_.Start(
+      {.kind = "backup_database", .target = dest.string(), .moves_robot = false},
+      [this, dir, dest](OperationContext& context) -> std::any {
+        std::filesystem::create_directories(dir);
+        const auto partial = std::filesystem::path(dest.string() + ".partial");
+        BackupResult result;
+        try {
+          result.page_count = WithDatabase([&](storage::Database& db) {
+            return db.Backup(partial.string(), options_.backup_pages_per_step,
+                             [&](std::int64_t copied, std::int64_t total) {
+                               context.ReportProgress(
+                                   "copying pages",
+                                   total > 0 ? 100.0 * static_cast<double>(copied) /
+                                                   static_cast<double>(total)
+                                             : 0.0);
+                               return !context.cancel_requested();
+                             });
+          });
+          context.ThrowIfCancelled();
+        } catch (const storage::CancelledError&) {
+          throw Error(ErrorCode::kCancelled, "CANCELLED", "backup cancelled on request");
+        } catch (...) {
+          std::error_code ignored;
+          std::filesystem::remove(partial, ignored);
+          throw;
+        }
+        // The copy appears under its final name only once complete.
+        std::filesystem::rename(partial, dest);
+        result.path = dest.string();
+        result.size_bytes = static_cast<std::int64_t>(std::filesystem::file_size(dest));
+        return result;
+      });
+}
+
+void Cell::Shutdown() { operations_.Shutdown(); }
+
+}  // namespace cellsrv
