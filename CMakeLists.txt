@@ -16,13 +16,16 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+option(CELL_BUILD_TESTS "Build tests" ON)
+option(CELL_BUILD_BENCHMARKS "Build benchmarks" ON)
+
 include(GNUInstallDirs)
 include(CellWarnings)
 include(CellDependencies)
 include(CellTesting)
-
-option(CELL_BUILD_TESTS "Build tests" ON)
-option(CELL_BUILD_BENCHMARKS "Build benchmarks" ON)
+if(CELL_BUILD_TESTS)
+  enable_testing()
+endif()
 
 # Where scripts and tests find the Python client's generated stubs and the binaries.
 set(CELL_PYTHON_DIR "${CMAKE_BINARY_DIR}/python")
@@ -35,6 +38,5 @@ add_subdirectory(clients)
 add_subdirectory(deploy)
 
 if(CELL_BUILD_TESTS)
-  enable_testing()
   add_subdirectory(tests)
 endif()

@@ -1,7 +1,8 @@
 include(GoogleTest)
 
 # cell_add_test(<name> SOURCES <src>... [LIBS <lib>...] [PROPERTIES <prop> <value>...]):
-# one GoogleTest executable per test file (STYLE.md), each test case discovered by CTest.
+# one GoogleTest executable per test file (STYLE.md), each test case discovered by CTest as
+# "<name>.<Suite>.<Case>", so that `ctest -R <name>` selects one file's tests.
 function(cell_add_test name)
   cmake_parse_arguments(arg "" "" "SOURCES;LIBS;PROPERTIES" ${ARGN})
   add_executable(${name} ${arg_SOURCES})
@@ -10,6 +11,7 @@ function(cell_add_test name)
   gtest_discover_tests(${name}
     WORKING_DIRECTORY "${CMAKE_BINARY_DIR}"
     DISCOVERY_TIMEOUT 60
+    TEST_PREFIX "${name}."
     PROPERTIES ${arg_PROPERTIES})
 endfunction()
 

@@ -10,7 +10,7 @@ set(CELL_PROTOS
 set(CELL_GRPC_PROTOS
   cell/v1/operation.proto
   cell/v1/cell_service.proto)
-# Standard gRPC protos (Debian's grpc-proto): health and reflection clients for cellctl and tests.
+# Standard gRPC protos (Debian's grpc-proto): health (served by us) and reflection (for clients).
 set(GRPC_STD_PROTOS
   grpc/health/v1/health.proto
   grpc/reflection/v1alpha/reflection.proto)
@@ -74,19 +74,21 @@ add_library(cell_proto STATIC ${cpp_srcs})
 target_include_directories(cell_proto SYSTEM PUBLIC "${gen_cpp}")
 target_link_libraries(cell_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
-# Health and reflection clients, kept out of cell_proto: the server links grpc++_reflection,
-# which registers its own copy of reflection.proto.
+# grpc.health.v1 in C++: the server implements it (server/api/health_service.h) and cellctl calls
+# it. Reflection needs no C++ code of ours: the server's plug-in (grpc++_reflection) brings its
+# own, and only the Python tests call it.
 set(cpp_srcs)
+cell_generate("${GRPC_PROTO_DIR}" grpc/health/v1/health.proto TRUE cpp)
+add_library(cell_proto_health STATIC ${cpp_srcs})
+target_include_directories(cell_proto_health SYSTEM PUBLIC "${gen_cpp}")
+target_link_libraries(cell_proto_health PUBLIC protobuf::libprotobuf gRPC::grpc++)
+
 foreach(p IN LISTS GRPC_STD_PROTOS)
-  cell_generate("${GRPC_PROTO_DIR}" "${p}" TRUE cpp)
   # Python's `grpc` is grpcio itself, so the Python modules of these protos live under
   # `grpc_std` (same proto packages and method paths, another Python module path).
   string(REGEX REPLACE "^grpc/" "grpc_std/" py_proto "${p}")
   configure_file("${GRPC_PROTO_DIR}/${p}" "${CMAKE_CURRENT_BINARY_DIR}/std/${py_proto}" COPYONLY)
   cell_generate("${CMAKE_CURRENT_BINARY_DIR}/std" "${py_proto}" TRUE python)
 endforeach()
-add_library(cell_proto_std STATIC ${cpp_srcs})
-target_include_directories(cell_proto_std SYSTEM PUBLIC "${gen_cpp}")
-target_link_libraries(cell_proto_std PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
 add_custom_target(cell_proto_python ALL DEPENDS ${py_srcs})

@@ -8,9 +8,10 @@ target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers spdlog
   Threads::Threads)
 
 # The gRPC edge: services, status mapping, proto conversion.
-add_library(cellsrv_api STATIC api/convert.cpp api/server.cpp api/services.cpp api/status.cpp)
+add_library(cellsrv_api STATIC api/convert.cpp api/health_service.cpp api/server.cpp
+  api/services.cpp api/status.cpp)
 cell_project_target(cellsrv_api)
-target_link_libraries(cellsrv_api PUBLIC cellsrv_cell cell_proto gRPC::grpc++
+target_link_libraries(cellsrv_api PUBLIC cellsrv_cell cell_proto cell_proto_health gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection)
 
 # Configuration of the cell-server process (TOML file + flags).

@@ -12,10 +12,10 @@
 #include <iostream>
 #include <string>
 
-#include <CLI/CLI.hpp>
 #include <google/protobuf/util/json_util.h>
 #include <google/protobuf/util/time_util.h>
 #include <grpcpp/grpcpp.h>
+#include <CLI/CLI.hpp>
 
 #include "cell/v1/cell_service.grpc.pb.h"
 #include "cell/v1/operation.grpc.pb.h"
@@ -110,9 +110,9 @@ class Client {
         health_(grpc::health::v1::Health::NewStub(channel_)) {}
 
   void Deadline(grpc::ClientContext& context, double extra_s = 0.0) const {
-    context.set_deadline(std::chrono::system_clock::now() +
-                         std::chrono::milliseconds(
-                             static_cast<long>((options_.timeout_s + extra_s) * 1000.0)));
+    context.set_deadline(
+        std::chrono::system_clock::now() +
+        std::chrono::milliseconds(static_cast<long>((options_.timeout_s + extra_s) * 1000.0)));
   }
 
   int Info() {

@@ -15,6 +15,7 @@ namespace cellsrv::api {
 
 class CellServiceImpl;
 class OperationsServiceImpl;
+class HealthServiceImpl;
 
 class ApiServer {
  public:
@@ -42,6 +43,7 @@ class ApiServer {
   Cell& cell_;
   std::unique_ptr<CellServiceImpl> cell_service_;
   std::unique_ptr<OperationsServiceImpl> operations_service_;
+  std::unique_ptr<HealthServiceImpl> health_service_;
   std::unique_ptr<grpc::Server> server_;
   std::string address_;
   bool shut_down_ = false;

@@ -12,8 +12,8 @@ struct ServerConfig {
   std::string data_dir = "./var";                  ///< Holds cell.sqlite3 and backups/.
   std::string cell_kind = "mock";                  ///< "mock" or "hardware".
   std::string log_level = "info";                  ///< trace, debug, info, warn, error.
-  int shutdown_drain_ms = 5000;  ///< In-flight calls get this long after SIGTERM.
-  std::string ready_file;        ///< If set, the bound address is written here once serving.
+  int shutdown_drain_ms = 5000;                    ///< In-flight calls get this long after SIGTERM.
+  std::string ready_file;  ///< If set, the bound address is written here once serving.
 };
 
 /// Parses argv. Returns false with `exit_code` set when the process should exit at once

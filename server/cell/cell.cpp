@@ -89,11 +89,11 @@ OperationSnapshot Cell::StartBackup(const std::string& requested_id) {
           result.page_count = WithDatabase([&](storage::Database& db) {
             return db.Backup(partial.string(), options_.backup_pages_per_step,
                              [&](std::int64_t copied, std::int64_t total) {
-                               context.ReportProgress(
-                                   "copying pages",
-                                   total > 0 ? 100.0 * static_cast<double>(copied) /
-                                                   static_cast<double>(total)
-                                             : 0.0);
+                               context.ReportProgress("copying pages",
+                                                      total > 0
+                                                          ? 100.0 * static_cast<double>(copied) /
+                                                                static_cast<double>(total)
+                                                          : 0.0);
                                return !context.cancel_requested();
                              });
           });

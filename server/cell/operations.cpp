@@ -71,9 +71,9 @@ OperationSnapshot OperationManager::Start(const StartOptions& options, Body body
                   "the server is shutting down and starts no new operations");
     }
     if (options.moves_robot && !motion_id_.empty()) {
-      throw Error(ErrorCode::kAborted, "ROBOT_BUSY",
-                  fmt::format("operations/{} moves the robot; one motion operation at a time",
-                              motion_id_));
+      throw Error(
+          ErrorCode::kAborted, "ROBOT_BUSY",
+          fmt::format("operations/{} moves the robot; one motion operation at a time", motion_id_));
     }
     ReapFinishedThreads();
     entry = std::make_shared<Entry>();

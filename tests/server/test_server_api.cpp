@@ -34,7 +34,9 @@ ErrorDetails Details(const grpc::Status& status) {
   EXPECT_EQ(rich.code(), static_cast<int>(status.error_code()));
   EXPECT_EQ(rich.details_size(), 1);
   google::rpc::ErrorInfo info;
-  if (rich.details_size() == 1) EXPECT_TRUE(rich.details(0).UnpackTo(&info));
+  if (rich.details_size() == 1) {
+    EXPECT_TRUE(rich.details(0).UnpackTo(&info));
+  }
   EXPECT_EQ(info.domain(), "cell.v1");
   const auto field = info.metadata().find("field");
   return {info.reason(), field == info.metadata().end() ? "" : field->second};
@@ -47,9 +49,9 @@ class ApiTest : public ::testing::Test {
                 ("cellsrv-api-" + std::to_string(::getpid()) + "-" +
                  ::testing::UnitTest::GetInstance()->current_test_info()->name());
     std::filesystem::remove_all(data_dir_);
-    cell_ = std::make_unique<Cell>(Cell::Options{.kind = CellKind::kMock, .data_dir = data_dir_,
-                                                 .backup_pages_per_step = 1},
-                                   storage::Database::Open(":memory:"));
+    cell_ = std::make_unique<Cell>(
+        Cell::Options{.kind = CellKind::kMock, .data_dir = data_dir_, .backup_pages_per_step = 1},
+        storage::Database::Open(":memory:"));
     server_ = std::make_unique<ApiServer>(*cell_, "127.0.0.1:0");
     auto channel = server_->InProcessChannel();
     cell_stub_ = v1::CellService::NewStub(channel);
@@ -109,13 +111,14 @@ TEST_F(ApiTest, GetCellInfoDescribesTheServer) {
   EXPECT_EQ(response.info().server_version(), Cell::version());
   EXPECT_EQ(response.info().cell_kind(), v1::CELL_KIND_MOCK);
   EXPECT_EQ(response.info().database_path(), ":memory:");
-  EXPECT_EQ(response.info().database_schema_version(), storage::Database::supported_schema_version());
+  EXPECT_EQ(response.info().database_schema_version(),
+            storage::Database::supported_schema_version());
   EXPECT_GT(response.info().start_time().seconds(), 0);
 }
 
 TEST_F(ApiTest, MalformedOperationNameIsInvalidArgumentNamingTheField) {
-  for (const std::string bad : {"bogus", "operations/", "operations/Upper", "paths/p1",
-                                "operations/a/b"}) {
+  for (const std::string bad :
+       {"bogus", "operations/", "operations/Upper", "paths/p1", "operations/a/b"}) {
     v1::GetOperationResponse response;
     const auto status = Get(bad, &response);
     ASSERT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << bad;
@@ -161,8 +164,9 @@ TEST_F(ApiTest, UnknownOperationIsNotFound) {
 TEST_F(ApiTest, BackupRunsAsAnOperationWithProgressAndResult) {
   // Give the database some pages so that the copy takes several steps.
   cell_->WithDatabase([](storage::Database& db) {
-    db.Execute("CREATE TABLE filler(x BLOB); WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL "
-               "SELECT i+1 FROM n WHERE i < 64) INSERT INTO filler SELECT randomblob(4000) FROM n;");
+    db.Execute(
+        "CREATE TABLE filler(x BLOB); WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL "
+        "SELECT i+1 FROM n WHERE i < 64) INSERT INTO filler SELECT randomblob(4000) FROM n;");
   });
   grpc::ClientContext context;
   v1::BackupDatabaseRequest request;

@@ -1,0 +1,28 @@
+"""Python client of the robot cell server (gRPC API ``cell.v1``).
+
+Quick start::
+
+    from cellclient import CellClient, CellError, unpack_response
+    from cell.v1 import cell_service_pb2
+
+    with CellClient("127.0.0.1:50051") as cell:
+        print(cell.get_cell_info().server_version)
+        op = cell.wait_operation(cell.backup_database().name, timeout_s=30)
+        result = unpack_response(op, cell_service_pb2.BackupDatabaseResult)
+        print(result.path, result.size_bytes)
+
+The generated modules (``cell.v1.*_pb2``, ``google.rpc.*_pb2``, ``grpc_std.*``) come from the
+CMake target ``cell_proto_python``; put ``<build>/python`` on ``PYTHONPATH``.
+"""
+
+from .client import DEFAULT_ADDRESS, CellClient, unpack_response
+from .errors import STATUS_DETAILS_KEY, CellError, status_code_from_number
+
+__all__ = [
+    "DEFAULT_ADDRESS",
+    "STATUS_DETAILS_KEY",
+    "CellClient",
+    "CellError",
+    "status_code_from_number",
+    "unpack_response",
+]

@@ -1,0 +1,168 @@
+"""Runs a real ``cell-server`` process for tests and scripts.
+
+::
+
+    with ServerProcess(binary, data_dir, work_dir) as server:
+        with CellClient(server.address) as cell:
+            ...
+    assert server.returncode == 0
+
+The server listens on a free loopback port (``--listen 127.0.0.1:0``) and reports the port it
+bound through ``--ready-file``, so any number of servers can run side by side.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import IO, List, Optional, Sequence
+
+#: Interval of every poll loop in this module.
+POLL_INTERVAL_S = 0.02
+
+
+class ServerProcess:
+    """One ``cell-server`` child process.
+
+    Args:
+        binary: Path of the ``cell-server`` executable.
+        data_dir: ``--data-dir`` of the server (created by the server if missing).
+        work_dir: Directory for the ready file and the server's log (``server.log``).
+        extra_args: Further command-line arguments.
+        ready_timeout_s: How long :meth:`start` waits for the server to serve.
+    """
+
+    def __init__(
+        self,
+        binary: os.PathLike | str,
+        data_dir: os.PathLike | str,
+        work_dir: os.PathLike | str,
+        extra_args: Sequence[str] = (),
+        ready_timeout_s: float = 10.0,
+    ) -> None:
+        self.binary = Path(binary)
+        self.data_dir = Path(data_dir)
+        self.work_dir = Path(work_dir)
+        self.ready_file = self.work_dir / "ready"
+        self.log_path = self.work_dir / "server.log"
+        self.extra_args = list(extra_args)
+        self.ready_timeout_s = ready_timeout_s
+        self.address = ""
+        self.process: Optional[subprocess.Popen[bytes]] = None
+        self._log: Optional[IO[bytes]] = None
+
+    @property
+    def command(self) -> List[str]:
+        """The full command line of the server."""
+        return [
+            str(self.binary),
+            "--listen", "127.0.0.1:0",
+            "--data-dir", str(self.data_dir),
+            "--ready-file", str(self.ready_file),
+            *self.extra_args,
+        ]
+
+    @property
+    def pid(self) -> int:
+        """Process id of the running server."""
+        assert self.process is not None, "the server was not started"
+        return self.process.pid
+
+    @property
+    def returncode(self) -> Optional[int]:
+        """Exit status once the process ended (negative: killed by that signal), else None."""
+        return None if self.process is None else self.process.poll()
+
+    def log(self) -> str:
+        """What the server wrote to stdout and stderr so far."""
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def start(self) -> "ServerProcess":
+        """Starts the server and waits until its ready file names the bound address.
+
+        Raises:
+            RuntimeError: the process exited, or was not ready within ``ready_timeout_s``
+                (it is then killed); the message includes the server log.
+        """
+        if not self.binary.is_file():
+            raise RuntimeError(f"cell-server binary {self.binary} does not exist")
+        self.work_dir.mkdir(parents=True, exist_ok=True)
+        self.ready_file.unlink(missing_ok=True)
+        self._log = open(self.log_path, "wb")
+        self.process = subprocess.Popen(
+            self.command, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT
+        )
+        deadline = time.monotonic() + self.ready_timeout_s
+        while True:
+            # The server writes the file atomically (rename), so any content is complete.
+            if self.ready_file.exists():
+                address = self.ready_file.read_text().strip()
+                if address:
+                    self.address = address
+                    return self
+            code = self.process.poll()
+            if code is not None:
+                raise RuntimeError(
+                    f"cell-server exited with status {code} before it was ready:\n{self.log()}"
+                )
+            if time.monotonic() > deadline:
+                self.kill()
+                raise RuntimeError(
+                    f"cell-server was not ready within {self.ready_timeout_s} s:\n{self.log()}"
+                )
+            time.sleep(POLL_INTERVAL_S)
+
+    def send_signal(self, signum: int) -> None:
+        """Sends ``signum`` (e.g. ``signal.SIGTERM``) to the server."""
+        assert self.process is not None, "the server was not started"
+        self.process.send_signal(signum)
+
+    def wait(self, timeout_s: float) -> Optional[int]:
+        """Waits up to ``timeout_s`` for the process to end; returns its status or None."""
+        assert self.process is not None, "the server was not started"
+        try:
+            return self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        """Sends SIGTERM and waits for the exit; kills the process if it overstays.
+
+        Returns the exit status (negative when the process had to be killed).
+        """
+        if self.process is None:
+            raise RuntimeError("the server was not started")
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+        code = self.wait(timeout_s)
+        if code is None:
+            self.kill()
+            code = self.process.wait()
+        self._close_log()
+        return code
+
+    def kill(self) -> None:
+        """Kills the process at once (SIGKILL) and reaps it."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+        self._close_log()
+
+    def _close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+    def __enter__(self) -> "ServerProcess":
+        return self.start() if self.process is None else self
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.stop()
+        self._close_log()

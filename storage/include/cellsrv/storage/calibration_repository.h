@@ -1,0 +1,102 @@
+#pragma once
+
+// Calibrations: immutable versions, exactly one active per kind.
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+
+#include "cellsrv/drivers/pose.h"
+#include "cellsrv/storage/database.h"
+#include "cellsrv/storage/resources.h"
+
+namespace cellsrv::storage {
+
+/// What a calibration calibrates.
+enum class CalibrationKind {
+  kLaser,           ///< T_wrist_laser, by ball matching.
+  kTool,            ///< T_wrist_tool, by visual servoing with two cameras.
+  kOverheadCamera,  ///< The 2D overhead camera's model, used to localise parts in X, Y, Rz.
+};
+
+/// "laser", "tool" or "overhead_camera": the form stored in SQL and used in messages.
+std::string_view ToString(CalibrationKind kind);
+/// The inverse of ToString. @throws InvalidArgumentError naming `field` for any other text.
+CalibrationKind CalibrationKindFromString(std::string_view field, std::string_view text);
+
+/// Quality figures of a fit, as the calibration procedure's Result reports them.
+struct FitQuality {
+  double rms_residual_mm = 0.0;  ///< [mm] RMS residual of the final fit; finite, >= 0.
+  std::int64_t inliers = 0;      ///< Observations kept by the robust fit; >= 0.
+  std::int64_t iterations = 0;   ///< Iterations run; >= 0.
+  bool converged = false;
+};
+
+/// One calibration version.
+struct Calibration {
+  std::string id;  ///< Resource id, [a-z][a-z0-9-]{0,62}.
+  CalibrationKind kind = CalibrationKind::kLaser;
+  std::string display_name;
+  /// kLaser: T_wrist_laser; kTool: T_wrist_tool (mm, unit quaternion). Required for those kinds
+  /// and absent for kOverheadCamera.
+  std::optional<Pose> T_wrist_x;
+  /// kOverheadCamera: the camera model as the vision code serialises it. Required (non-empty)
+  /// for that kind and empty for the others.
+  Blob camera_parameters;
+  FitQuality quality;
+  /// What made it, normally the operation name ("operations/calibrate-laser-3"). Required.
+  std::string produced_by;
+  /// [us since the Unix epoch, UTC] 0 on Create means "now".
+  std::int64_t create_time_us = 0;
+  /// Output only: whether this is the active calibration of its kind. Ignored by Create.
+  bool active = false;
+};
+
+/// Whether Create makes the new version the active one of its kind.
+enum class Activation {
+  kActivate,     ///< The new version becomes active (what a calibration procedure wants).
+  kKeepCurrent,  ///< The current active version stays; the new one is active only if none was.
+};
+
+/// Calibrations stored in a Database. Same threading as the Database; holds a reference to it,
+/// so the Database must outlive the repository.
+class CalibrationRepository {
+ public:
+  explicit CalibrationRepository(Database& db) : db_(db) {}
+
+  /// "calibrations/{id}".
+  static std::string ResourceName(std::string_view id);
+
+  /// Stores a new version and returns it as stored (create_time_us and active filled in).
+  /// @throws InvalidArgumentError for a bad id, a missing or non-unit/non-finite T_wrist_x, a
+  ///   kind/payload mismatch, negative or non-finite quality figures or an empty produced_by.
+  /// @throws AlreadyExistsError if the id is taken.
+  Calibration Create(const Calibration& calibration, Activation activation = Activation::kActivate);
+
+  /// @throws NotFoundError if there is no such calibration.
+  Calibration Get(const std::string& id);
+
+  /// The active calibration of `kind`. @throws NotFoundError if none of that kind exists.
+  Calibration GetActive(CalibrationKind kind);
+
+  /// Makes `id` the active calibration of its kind (a rollback to an earlier version is just
+  /// this). @throws NotFoundError if there is no such calibration.
+  void Activate(const std::string& id);
+
+  /// Calibrations ordered by (create_time_us, id), optionally of one kind only.
+  /// @throws InvalidArgumentError for a negative page_size or a bad page_token.
+  Page<Calibration> List(const PageRequest& request,
+                         std::optional<CalibrationKind> kind = std::nullopt);
+
+  /// Deletes a version nothing refers to.
+  /// @throws NotFoundError if there is no such calibration.
+  /// @throws FailedPreconditionError if it is active, or a reference part, path or run used it
+  ///   (they must stay traceable).
+  void Delete(const std::string& id);
+
+ private:
+  Database& db_;
+};
+
+}  // namespace cellsrv::storage

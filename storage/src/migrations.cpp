@@ -1,0 +1,228 @@
+#include "migrations.h"
+
+#include <SQLiteCpp/Database.h>
+#include <SQLiteCpp/Transaction.h>
+
+#include <stdexcept>
+
+#include <spdlog/spdlog.h>
+
+#include "cellsrv/storage/errors.h"
+
+namespace cellsrv::storage::internal {
+namespace {
+
+// Conventions of the schema: ids are TEXT primary keys (validated resource ids); times are
+// INTEGER unix microseconds UTC; a pose is 7 REAL columns x_mm, y_mm, z_mm, qw, qx, qy, qz;
+// every record names what produced it (`produced_by`, an operation name) and, through foreign
+// keys, the calibrations, edge model and reference part it used. Deletes of referenced rows are
+// refused (no ON DELETE on those keys); only a record's own parts cascade.
+constexpr const char* kSchemaV1 = R"sql(
+CREATE TABLE calibrations (
+  id TEXT PRIMARY KEY NOT NULL,
+  kind TEXT NOT NULL CHECK (kind IN ('laser', 'tool', 'overhead_camera')),
+  display_name TEXT NOT NULL,
+  -- T_wrist_laser or T_wrist_tool; NULL for overhead_camera.
+  x_mm REAL, y_mm REAL, z_mm REAL, qw REAL, qx REAL, qy REAL, qz REAL,
+  -- Camera model parameters for overhead_camera (encoded by the vision code); NULL otherwise.
+  camera_parameters BLOB,
+  rms_residual_mm REAL NOT NULL,
+  inliers INTEGER NOT NULL,
+  iterations INTEGER NOT NULL,
+  converged INTEGER NOT NULL CHECK (converged IN (0, 1)),
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL,
+  UNIQUE (id, kind),
+  CHECK ((kind = 'overhead_camera') = (x_mm IS NULL)),
+  CHECK ((kind = 'overhead_camera') = (camera_parameters IS NOT NULL))
+);
+CREATE INDEX calibrations_by_time ON calibrations (create_time_us, id);
+CREATE INDEX calibrations_by_kind_time ON calibrations (kind, create_time_us, id);
+-- Calibration versions are immutable: a new calibration is a new row.
+CREATE TRIGGER calibrations_are_immutable BEFORE UPDATE ON calibrations
+BEGIN
+  SELECT RAISE(ABORT, 'calibration versions are immutable');
+END;
+
+-- At most one row per kind, and the composite key makes the active calibration's kind match.
+CREATE TABLE active_calibrations (
+  kind TEXT PRIMARY KEY NOT NULL,
+  calibration_id TEXT NOT NULL UNIQUE,
+  FOREIGN KEY (calibration_id, kind) REFERENCES calibrations (id, kind)
+) WITHOUT ROWID;
+
+CREATE TABLE edge_models (
+  id TEXT PRIMARY KEY NOT NULL,
+  display_name TEXT NOT NULL,
+  parameters_json TEXT NOT NULL CHECK (json_valid(parameters_json)),
+  sample_profile BLOB NOT NULL,
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL
+);
+CREATE INDEX edge_models_by_time ON edge_models (create_time_us, id);
+
+CREATE TABLE reference_parts (
+  id TEXT PRIMARY KEY NOT NULL,
+  display_name TEXT NOT NULL,
+  key_areas_json TEXT NOT NULL CHECK (json_valid(key_areas_json)),
+  reference_scans BLOB NOT NULL,
+  template_png BLOB NOT NULL,
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL
+);
+CREATE INDEX reference_parts_by_time ON reference_parts (create_time_us, id);
+
+CREATE TABLE reference_part_calibrations (
+  reference_part_id TEXT NOT NULL REFERENCES reference_parts (id) ON DELETE CASCADE,
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id),
+  PRIMARY KEY (reference_part_id, calibration_id)
+) WITHOUT ROWID;
+CREATE INDEX reference_part_calibrations_by_calibration
+  ON reference_part_calibrations (calibration_id);
+
+CREATE TABLE paths (
+  id TEXT PRIMARY KEY NOT NULL,
+  display_name TEXT NOT NULL,
+  kind TEXT NOT NULL CHECK (kind IN ('coarse', 'fine')),
+  edge_model_id TEXT NOT NULL REFERENCES edge_models (id),
+  reference_part_id TEXT REFERENCES reference_parts (id),
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL,
+  -- Summary of the poses, for SQL queries without decoding them.
+  pose_count INTEGER NOT NULL CHECK (pose_count >= 1),
+  length_mm REAL NOT NULL,
+  bbox_min_x_mm REAL NOT NULL, bbox_min_y_mm REAL NOT NULL, bbox_min_z_mm REAL NOT NULL,
+  bbox_max_x_mm REAL NOT NULL, bbox_max_y_mm REAL NOT NULL, bbox_max_z_mm REAL NOT NULL,
+  -- Chunk size the poses were written with; every chunk but the last holds this many.
+  poses_per_chunk INTEGER NOT NULL CHECK (poses_per_chunk >= 1)
+);
+CREATE INDEX paths_by_time ON paths (create_time_us, id);
+CREATE INDEX paths_by_kind_time ON paths (kind, create_time_us, id);
+CREATE INDEX paths_by_edge_model ON paths (edge_model_id);
+CREATE INDEX paths_by_reference_part ON paths (reference_part_id);
+
+CREATE TABLE path_calibrations (
+  path_id TEXT NOT NULL REFERENCES paths (id) ON DELETE CASCADE,
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id),
+  PRIMARY KEY (path_id, calibration_id)
+) WITHOUT ROWID;
+CREATE INDEX path_calibrations_by_calibration ON path_calibrations (calibration_id);
+
+-- A path's poses, packed (see pose_codec.h) in chunks so a range load reads only the chunks it
+-- needs. Chunk k holds poses [first_index, first_index + pose_count).
+CREATE TABLE path_pose_chunks (
+  path_id TEXT NOT NULL REFERENCES paths (id) ON DELETE CASCADE,
+  chunk_index INTEGER NOT NULL,
+  first_index INTEGER NOT NULL,
+  pose_count INTEGER NOT NULL CHECK (pose_count >= 1),
+  data BLOB NOT NULL CHECK (length(data) = 56 * pose_count),
+  PRIMARY KEY (path_id, chunk_index)
+) WITHOUT ROWID;
+
+CREATE TABLE runs (
+  id TEXT PRIMARY KEY NOT NULL,
+  path_id TEXT NOT NULL REFERENCES paths (id),
+  -- T_base_part: the part pose the path was moved by.
+  part_x_mm REAL NOT NULL, part_y_mm REAL NOT NULL, part_z_mm REAL NOT NULL,
+  part_qw REAL NOT NULL, part_qx REAL NOT NULL, part_qy REAL NOT NULL, part_qz REAL NOT NULL,
+  status TEXT NOT NULL CHECK (status IN ('succeeded', 'failed', 'cancelled')),
+  status_message TEXT NOT NULL,
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL,
+  -- Summary of the tracking-error series; the statistics are NULL without samples.
+  sample_count INTEGER NOT NULL CHECK (sample_count >= 0),
+  mean_abs_error_mm REAL,
+  rms_error_mm REAL,
+  max_abs_error_mm REAL,
+  -- Packed (s_mm, error_mm) samples, see pose_codec.h.
+  tracking_error BLOB NOT NULL CHECK (length(tracking_error) = 16 * sample_count)
+);
+CREATE INDEX runs_by_time ON runs (create_time_us, id);
+CREATE INDEX runs_by_path_time ON runs (path_id, create_time_us, id);
+
+CREATE TABLE run_calibrations (
+  run_id TEXT NOT NULL REFERENCES runs (id) ON DELETE CASCADE,
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id),
+  PRIMARY KEY (run_id, calibration_id)
+) WITHOUT ROWID;
+CREATE INDEX run_calibrations_by_calibration ON run_calibrations (calibration_id);
+
+CREATE TABLE audit_log (
+  sequence INTEGER PRIMARY KEY AUTOINCREMENT,
+  time_us INTEGER NOT NULL,
+  actor TEXT NOT NULL,
+  action TEXT NOT NULL,
+  resource_name TEXT NOT NULL,
+  details TEXT NOT NULL
+);
+CREATE INDEX audit_log_by_resource ON audit_log (resource_name, sequence);
+)sql";
+
+// Row views over the packed data for ad-hoc SQL. They need the pose_x(...) family of functions,
+// which every Database registers; other tools load them with `.load cellsrv_sqlite`.
+constexpr const char* kSchemaV2 = R"sql(
+CREATE VIEW path_poses (path_id, pose_index, x_mm, y_mm, z_mm, qw, qx, qy, qz) AS
+  WITH RECURSIVE slot (i) AS (SELECT 0 UNION ALL SELECT i + 1 FROM slot WHERE i < 511)
+  SELECT c.path_id, c.first_index + slot.i,
+         pose_x(c.data, slot.i), pose_y(c.data, slot.i), pose_z(c.data, slot.i),
+         pose_qw(c.data, slot.i), pose_qx(c.data, slot.i), pose_qy(c.data, slot.i),
+         pose_qz(c.data, slot.i)
+  FROM path_pose_chunks AS c JOIN slot ON slot.i < c.pose_count;
+
+CREATE VIEW run_tracking_error (run_id, sample_index, s_mm, error_mm) AS
+  WITH RECURSIVE slot (i) AS (
+    SELECT 0 WHERE (SELECT max(sample_count) FROM runs) > 0
+    UNION ALL
+    SELECT i + 1 FROM slot WHERE i + 1 < (SELECT max(sample_count) FROM runs))
+  SELECT r.id, slot.i, sample_s(r.tracking_error, slot.i), sample_error(r.tracking_error, slot.i)
+  FROM runs AS r JOIN slot ON slot.i < r.sample_count;
+)sql";
+
+constexpr Migration kMigrations[] = {
+    {1, "tables for calibrations, edge models, reference parts, paths, runs, audit log", kSchemaV1},
+    {2, "views path_poses and run_tracking_error over the packed data", kSchemaV2},
+};
+
+int ReadUserVersion(SQLite::Database& db) { return db.execAndGet("PRAGMA user_version").getInt(); }
+
+}  // namespace
+
+std::span<const Migration> SchemaMigrations() { return kMigrations; }
+
+std::vector<int> ApplyMigrations(SQLite::Database& db, const std::string& path,
+                                 std::span<const Migration> migrations) {
+  for (std::size_t i = 0; i < migrations.size(); ++i) {
+    if (migrations[i].version != static_cast<int>(i) + 1) {
+      throw std::logic_error("schema migrations must be numbered 1, 2, 3, ... in order");
+    }
+  }
+  const int latest = static_cast<int>(migrations.size());
+  const int found = ReadUserVersion(db);
+  if (found > latest) {
+    throw SchemaVersionError(path, found, latest);
+  }
+  std::vector<int> applied;
+  for (const Migration& migration : migrations) {
+    if (migration.version <= found) {
+      continue;
+    }
+    SQLite::Transaction transaction(db, SQLite::TransactionBehavior::IMMEDIATE);
+    // Another process may have migrated between our first read and taking the write lock.
+    const int current = ReadUserVersion(db);
+    if (current > latest) {
+      throw SchemaVersionError(path, current, latest);
+    }
+    if (current >= migration.version) {
+      continue;
+    }
+    db.exec(migration.sql);
+    db.exec("PRAGMA user_version = " + std::to_string(migration.version));
+    transaction.commit();
+    applied.push_back(migration.version);
+    spdlog::info("storage: {} migrated to schema version {} ({})", path, migration.version,
+                 migration.description);
+  }
+  return applied;
+}
+
+}  // namespace cellsrv::storage::internal

@@ -1,0 +1,301 @@
+// Database: open, pragmas, migrations, transactions, backup, ad-hoc queries.
+
+#include <SQLiteCpp/Database.h>
+
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+
+#include <fmt/format.h>
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "cellsrv/storage/database.h"
+#include "cellsrv/storage/edge_model_repository.h"
+#include "cellsrv/storage/errors.h"
+#include "cellsrv/storage/resources.h"
+#include "migrations.h"
+#include "storage_test_util.h"
+
+namespace cellsrv::storage {
+namespace {
+
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+using testing::MakeEdgeModel;
+using testing::ScratchDir;
+
+std::int64_t QueryInt(Database& db, const std::string& sql) {
+  return std::get<std::int64_t>(db.Query(sql).rows.at(0).at(0));
+}
+
+std::string QueryText(Database& db, const std::string& sql) {
+  return std::get<std::string>(db.Query(sql).rows.at(0).at(0));
+}
+
+TEST(StorageDatabaseTest, InMemoryDatabaseIsMigrated) {
+  auto db = Database::Open(":memory:");
+  EXPECT_EQ(db->path(), ":memory:");
+  EXPECT_EQ(db->schema_version(), Database::supported_schema_version());
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2));
+  EXPECT_EQ(QueryInt(*db, "SELECT foreign_keys FROM pragma_foreign_keys"), 1);
+  EXPECT_EQ(db->IntegrityCheck(), "ok");
+}
+
+TEST(StorageDatabaseTest, FileDatabaseIsWalWithFullSyncAndBusyTimeout) {
+  ScratchDir dir("pragmas");
+  DatabaseOptions options;
+  options.busy_timeout = std::chrono::milliseconds(1234);
+  auto db = Database::Open(dir.File("cell.db"), options);
+  EXPECT_EQ(QueryText(*db, "SELECT journal_mode FROM pragma_journal_mode"), "wal");
+  EXPECT_EQ(QueryInt(*db, "SELECT synchronous FROM pragma_synchronous"), 2);  // FULL
+  EXPECT_EQ(QueryInt(*db, "SELECT foreign_keys FROM pragma_foreign_keys"), 1);
+  EXPECT_EQ(QueryInt(*db, "SELECT timeout FROM pragma_busy_timeout"), 1234);
+}
+
+TEST(StorageDatabaseTest, MigratesAnEmptyFileOnceAndReopensWithoutMigrating) {
+  ScratchDir dir("migrate");
+  const std::string file = dir.File("cell.db");
+  {
+    auto db = Database::Open(file);
+    EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2));
+    EXPECT_EQ(db->schema_version(), 2);
+    EdgeModelRepository(*db).Create(MakeEdgeModel("edge-1"));
+  }
+  for (int reopen = 0; reopen < 2; ++reopen) {
+    auto db = Database::Open(file);
+    EXPECT_TRUE(db->applied_migrations().empty());
+    EXPECT_EQ(db->schema_version(), 2);
+    // Re-running migration 1 would have failed (tables exist) or wiped data; the data is there.
+    EXPECT_EQ(EdgeModelRepository(*db).Get("edge-1").display_name, "Edge edge-1");
+  }
+}
+
+TEST(StorageDatabaseTest, UpgradeAppliesOnlyTheMissingMigrations) {
+  ScratchDir dir("upgrade");
+  const std::string file = dir.File("cell.db");
+  {
+    SQLite::Database raw(file, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+    const auto all = internal::SchemaMigrations();
+    EXPECT_THAT(internal::ApplyMigrations(raw, file, all.first(1)), ElementsAre(1));
+  }
+  auto db = Database::Open(file);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(2));
+  EXPECT_EQ(db->schema_version(), 2);
+}
+
+TEST(StorageDatabaseTest, FailedMigrationRollsBackAndKeepsTheVersion) {
+  ScratchDir dir("failed-migration");
+  const std::string file = dir.File("cell.db");
+  SQLite::Database raw(file, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+  const internal::Migration migrations[] = {
+      {1, "one table", "CREATE TABLE a (x INTEGER);"},
+      {2, "fails half-way", "CREATE TABLE b (x INTEGER); INSERT INTO missing VALUES (1);"},
+  };
+  EXPECT_THROW(internal::ApplyMigrations(raw, file, migrations), SQLite::Exception);
+  EXPECT_EQ(raw.execAndGet("PRAGMA user_version").getInt(), 1);
+  EXPECT_TRUE(raw.tableExists("a"));
+  EXPECT_FALSE(raw.tableExists("b"));  // The half of migration 2 that ran was rolled back.
+}
+
+TEST(StorageDatabaseTest, RefusesAFileFromANewerSchema) {
+  ScratchDir dir("newer");
+  const std::string file = dir.File("cell.db");
+  Database::Open(file)->Execute("PRAGMA user_version = 99");
+  try {
+    Database::Open(file);
+    FAIL() << "expected SchemaVersionError";
+  } catch (const SchemaVersionError& e) {
+    EXPECT_EQ(e.file_version(), 99);
+    EXPECT_EQ(e.supported_version(), 2);
+    EXPECT_EQ(e.resource_name(), file);
+    EXPECT_THAT(e.what(), HasSubstr(file));
+    EXPECT_THAT(e.what(), HasSubstr("schema version 99"));
+    EXPECT_THAT(e.what(), HasSubstr("newer than version 2"));
+  }
+  // Refusing did not touch the file.
+  SQLite::Database raw(file);
+  EXPECT_EQ(raw.execAndGet("PRAGMA user_version").getInt(), 99);
+}
+
+TEST(StorageDatabaseTest, RefusesAFileThatIsNotADatabase) {
+  ScratchDir dir("garbage");
+  const std::string file = dir.File("cell.db");
+  std::ofstream(file) << std::string(4096, 'x');
+  EXPECT_THROW(Database::Open(file), DatabaseError);
+}
+
+TEST(StorageDatabaseTest, MissingFileWithoutCreateFails) {
+  ScratchDir dir("missing");
+  DatabaseOptions options;
+  options.create_if_missing = false;
+  EXPECT_THROW(Database::Open(dir.File("absent.db"), options), DatabaseError);
+}
+
+TEST(StorageDatabaseTest, TransactionRollsBackUnlessCommitted) {
+  auto db = Database::Open(":memory:");
+  EdgeModelRepository edges(*db);
+  try {
+    Transaction transaction(*db);
+    edges.Create(MakeEdgeModel("edge-1"));  // A savepoint inside the outer transaction.
+    edges.Create(MakeEdgeModel("edge-2"));
+    throw std::runtime_error("procedure failed");
+  } catch (const std::runtime_error&) {
+  }
+  EXPECT_THROW(edges.Get("edge-1"), NotFoundError);
+  EXPECT_THROW(edges.Get("edge-2"), NotFoundError);
+
+  {
+    Transaction transaction(*db);
+    edges.Create(MakeEdgeModel("edge-3"));
+    transaction.Commit();
+    EXPECT_THROW(transaction.Commit(), std::logic_error);
+  }
+  EXPECT_EQ(edges.Get("edge-3").id, "edge-3");
+}
+
+TEST(StorageDatabaseTest, FailedInnerCreateLeavesTheOuterTransactionUsable) {
+  auto db = Database::Open(":memory:");
+  EdgeModelRepository edges(*db);
+  Transaction transaction(*db);
+  edges.Create(MakeEdgeModel("edge-1"));
+  EXPECT_THROW(edges.Create(MakeEdgeModel("edge-1")), AlreadyExistsError);
+  edges.Create(MakeEdgeModel("edge-2"));
+  transaction.Commit();
+  EXPECT_EQ(edges.List({}).items.size(), 2u);
+}
+
+TEST(StorageDatabaseTest, ForeignKeysAreEnforcedBySqlite) {
+  auto db = Database::Open(":memory:");
+  try {
+    db->Execute(
+        "INSERT INTO paths (id, display_name, kind, edge_model_id, produced_by, create_time_us, "
+        "pose_count, length_mm, bbox_min_x_mm, bbox_min_y_mm, bbox_min_z_mm, bbox_max_x_mm, "
+        "bbox_max_y_mm, bbox_max_z_mm, poses_per_chunk) "
+        "VALUES ('p', '', 'fine', 'no-such-edge', 'test', 1, 1, 0, 0, 0, 0, 0, 0, 0, 512)");
+    FAIL() << "expected a foreign key failure";
+  } catch (const DatabaseError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("FOREIGN KEY constraint failed"));
+    EXPECT_FALSE(e.busy());
+  }
+}
+
+TEST(StorageDatabaseTest, QueryRunsOneReadOnlyStatementWithParameters) {
+  auto db = Database::Open(":memory:");
+  EdgeModelRepository(*db).Create(MakeEdgeModel("edge-1"));
+  const SqlValue parameters[] = {std::string("edge-1")};
+  const QueryResult result = db->Query(
+      "SELECT id, json_extract(parameters_json, '$.radius_mm') AS radius FROM edge_models "
+      "WHERE id = ?1;",
+      parameters);
+  EXPECT_THAT(result.columns, ElementsAre("id", "radius"));
+  ASSERT_EQ(result.rows.size(), 1u);
+  EXPECT_EQ(std::get<std::string>(result.rows[0][0]), "edge-1");
+  EXPECT_EQ(std::get<double>(result.rows[0][1]), 3.5);
+
+  try {
+    db->Query("DELETE FROM edge_models");
+    FAIL() << "expected InvalidArgumentError";
+  } catch (const InvalidArgumentError& e) {
+    EXPECT_EQ(e.field(), "sql");
+    EXPECT_THAT(e.what(), HasSubstr("read-only"));
+  }
+  try {
+    db->Query("SELECT 1; SELECT 2");
+    FAIL() << "expected InvalidArgumentError";
+  } catch (const InvalidArgumentError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("exactly one statement"));
+  }
+  try {
+    db->Query("SELECT ?1");
+    FAIL() << "expected InvalidArgumentError";
+  } catch (const InvalidArgumentError& e) {
+    EXPECT_EQ(e.field(), "parameters");
+    EXPECT_THAT(e.what(), HasSubstr("takes 1 parameters, 0 were given"));
+  }
+  EXPECT_THROW(db->Query("SELECT * FROM no_such_table"), DatabaseError);
+}
+
+TEST(StorageDatabaseTest, BackupCopiesAConsistentDurableSnapshotWithProgress) {
+  ScratchDir dir("backup");
+  auto db = Database::Open(dir.File("cell.db"));
+  EdgeModelRepository edges(*db);
+  for (int i = 0; i < 20; ++i) {
+    EdgeModel m = MakeEdgeModel(fmt::format("edge-{}", i));
+    m.sample_profile.assign(8192, static_cast<std::uint8_t>(i));  // Several pages each.
+    edges.Create(m);
+  }
+  std::vector<std::pair<std::int64_t, std::int64_t>> steps;
+  const std::int64_t pages =
+      db->Backup(dir.File("copy.db"), 5, [&](std::int64_t c, std::int64_t t) {
+        steps.emplace_back(c, t);
+        return true;
+      });
+  ASSERT_GT(steps.size(), 2u);
+  EXPECT_EQ(steps.back().first, pages);
+  EXPECT_EQ(steps.back().second, pages);
+  for (std::size_t i = 1; i < steps.size(); ++i) {
+    EXPECT_GT(steps[i].first, steps[i - 1].first);
+  }
+  auto copy = Database::Open(dir.File("copy.db"));
+  EXPECT_EQ(copy->IntegrityCheck(), "ok");
+  EXPECT_TRUE(copy->applied_migrations().empty());
+  EXPECT_EQ(EdgeModelRepository(*copy).Get("edge-19").sample_profile, Blob(8192, 19));
+}
+
+TEST(StorageDatabaseTest, CancelledBackupRemovesThePartialCopy) {
+  ScratchDir dir("backup-cancel");
+  auto db = Database::Open(dir.File("cell.db"));
+  EdgeModel m = MakeEdgeModel("edge-1");
+  m.sample_profile.assign(100000, 1);
+  EdgeModelRepository(*db).Create(m);
+  int calls = 0;
+  try {
+    db->Backup(dir.File("copy.db"), 2, [&](std::int64_t, std::int64_t) { return ++calls < 3; });
+    FAIL() << "expected CancelledError";
+  } catch (const CancelledError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("cancelled"));
+  }
+  EXPECT_EQ(calls, 3);
+  EXPECT_FALSE(std::filesystem::exists(dir.File("copy.db")));
+}
+
+TEST(StorageDatabaseTest, BackupChecksItsArguments) {
+  ScratchDir dir("backup-args");
+  auto db = Database::Open(dir.File("cell.db"));
+  try {
+    db->Backup(dir.File("copy.db"), 0);
+    FAIL() << "expected InvalidArgumentError";
+  } catch (const InvalidArgumentError& e) {
+    EXPECT_EQ(e.field(), "pages_per_step");
+    EXPECT_THAT(e.what(), HasSubstr("at least 1, got 0"));
+  }
+  EXPECT_THROW(db->Backup(dir.File("cell.db"), 10), AlreadyExistsError);
+  // From an in-memory database too.
+  auto memory = Database::Open(":memory:");
+  EXPECT_GT(memory->Backup(dir.File("memory-copy.db"), 100), 0);
+}
+
+TEST(StorageResourcesTest, ResourceIdsFollowAip122) {
+  EXPECT_TRUE(IsValidResourceId("a"));
+  EXPECT_TRUE(IsValidResourceId("seam-1"));
+  EXPECT_TRUE(IsValidResourceId("a" + std::string(62, '9')));
+  EXPECT_FALSE(IsValidResourceId(""));
+  EXPECT_FALSE(IsValidResourceId("1abc"));
+  EXPECT_FALSE(IsValidResourceId("-abc"));
+  EXPECT_FALSE(IsValidResourceId("Seam"));
+  EXPECT_FALSE(IsValidResourceId("seam_1"));
+  EXPECT_FALSE(IsValidResourceId("seam/1"));
+  EXPECT_FALSE(IsValidResourceId("a" + std::string(63, 'b')));
+  try {
+    ValidateResourceId("edge_model_id", "Bad Id");
+    FAIL() << "expected InvalidArgumentError";
+  } catch (const InvalidArgumentError& e) {
+    EXPECT_EQ(e.field(), "edge_model_id");
+    EXPECT_THAT(e.what(), HasSubstr("edge_model_id \"Bad Id\" is not a valid resource id"));
+    EXPECT_THAT(e.what(), HasSubstr("[a-z][a-z0-9-]{0,62}"));
+  }
+}
+
+}  // namespace
+}  // namespace cellsrv::storage

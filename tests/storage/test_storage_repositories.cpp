@@ -1,0 +1,509 @@
+// Calibrations, edge models, reference parts, runs and the audit log: standard methods, paging,
+// errors, traceability.
+
+#include <set>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "cellsrv/storage/audit_log.h"
+#include "cellsrv/storage/calibration_repository.h"
+#include "cellsrv/storage/database.h"
+#include "cellsrv/storage/edge_model_repository.h"
+#include "cellsrv/storage/errors.h"
+#include "cellsrv/storage/path_repository.h"
+#include "cellsrv/storage/reference_part_repository.h"
+#include "cellsrv/storage/run_repository.h"
+#include "storage_test_util.h"
+
+namespace cellsrv::storage {
+namespace {
+
+using testing::CurvePoses;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+using testing::MakeCalibration;
+using testing::MakeEdgeModel;
+using testing::MakePath;
+
+// Asserts that `body` throws E whose message contains `message`; returns a copy of it.
+template <typename E, typename Body>
+E ExpectThrows(Body&& body, const std::string& message) {
+  try {
+    body();
+  } catch (const E& e) {
+    EXPECT_THAT(e.what(), HasSubstr(message));
+    return e;
+  } catch (const std::exception& e) {
+    ADD_FAILURE() << "threw the wrong type: " << e.what();
+    throw;
+  }
+  ADD_FAILURE() << "did not throw; expected: " << message;
+  throw std::logic_error("no exception");
+}
+
+class StorageRepositoriesTest : public ::testing::Test {
+ protected:
+  std::unique_ptr<Database> db_ = Database::Open(":memory:");
+  CalibrationRepository calibrations_{*db_};
+  EdgeModelRepository edges_{*db_};
+  ReferencePartRepository parts_{*db_};
+  PathRepository paths_{*db_};
+  RunRepository runs_{*db_};
+  AuditLog audit_{*db_};
+};
+
+// --- Calibrations -----------------------------------------------------------------------------
+
+TEST_F(StorageRepositoriesTest, CalibrationRoundTrip) {
+  const Calibration laser = MakeCalibration("laser-1", CalibrationKind::kLaser, 1000);
+  const Calibration created = calibrations_.Create(laser);
+  EXPECT_TRUE(created.active);
+  const Calibration got = calibrations_.Get("laser-1");
+  EXPECT_EQ(got.id, "laser-1");
+  EXPECT_EQ(got.kind, CalibrationKind::kLaser);
+  EXPECT_EQ(got.display_name, laser.display_name);
+  ASSERT_TRUE(got.T_wrist_x.has_value());
+  EXPECT_EQ(*got.T_wrist_x, *laser.T_wrist_x);
+  EXPECT_TRUE(got.camera_parameters.empty());
+  EXPECT_EQ(got.quality.rms_residual_mm, 0.021);
+  EXPECT_EQ(got.quality.inliers, 412);
+  EXPECT_EQ(got.quality.iterations, 7);
+  EXPECT_TRUE(got.quality.converged);
+  EXPECT_EQ(got.produced_by, "operations/calibrate-laser-1");
+  EXPECT_EQ(got.create_time_us, 1000);
+  EXPECT_TRUE(got.active);
+
+  const Calibration camera =
+      calibrations_.Create(MakeCalibration("camera-1", CalibrationKind::kOverheadCamera));
+  EXPECT_GT(camera.create_time_us, 1000);  // 0 was stamped with the current time.
+  const Calibration got_camera = calibrations_.Get("camera-1");
+  EXPECT_FALSE(got_camera.T_wrist_x.has_value());
+  EXPECT_EQ(got_camera.camera_parameters, Blob({1, 2, 3, 4}));
+}
+
+TEST_F(StorageRepositoriesTest, ExactlyOneCalibrationIsActivePerKind) {
+  EXPECT_EQ(ExpectThrows<NotFoundError>([&] { calibrations_.GetActive(CalibrationKind::kTool); },
+                                        "no tool calibration is active")
+                .resource_name(),
+            "calibrations");
+  calibrations_.Create(MakeCalibration("tool-1", CalibrationKind::kTool, 1));
+  calibrations_.Create(MakeCalibration("laser-1", CalibrationKind::kLaser, 2));
+  EXPECT_EQ(calibrations_.GetActive(CalibrationKind::kTool).id, "tool-1");
+
+  // A new version takes over by default...
+  calibrations_.Create(MakeCalibration("tool-2", CalibrationKind::kTool, 3));
+  EXPECT_EQ(calibrations_.GetActive(CalibrationKind::kTool).id, "tool-2");
+  EXPECT_FALSE(calibrations_.Get("tool-1").active);
+  // ...or not, when asked to keep the current one.
+  const Calibration kept = calibrations_.Create(
+      MakeCalibration("tool-3", CalibrationKind::kTool, 4), Activation::kKeepCurrent);
+  EXPECT_FALSE(kept.active);
+  EXPECT_EQ(calibrations_.GetActive(CalibrationKind::kTool).id, "tool-2");
+  // Rolling back to an older version.
+  calibrations_.Activate("tool-1");
+  EXPECT_EQ(calibrations_.GetActive(CalibrationKind::kTool).id, "tool-1");
+  EXPECT_EQ(calibrations_.GetActive(CalibrationKind::kLaser).id, "laser-1");  // Untouched.
+
+  int active_tools = 0;
+  for (const Calibration& c : calibrations_.List({}, CalibrationKind::kTool).items) {
+    active_tools += c.active ? 1 : 0;
+  }
+  EXPECT_EQ(active_tools, 1);
+  // The schema itself refuses a second active row for a kind, or a kind mismatch.
+  EXPECT_THROW(db_->Execute("INSERT INTO active_calibrations VALUES ('tool', 'tool-3')"),
+               DatabaseError);
+  EXPECT_THROW(db_->Execute("UPDATE active_calibrations SET calibration_id = 'laser-1' "
+                            "WHERE kind = 'tool'"),
+               DatabaseError);
+  ExpectThrows<NotFoundError>([&] { calibrations_.Activate("tool-9"); },
+                              "calibrations/tool-9 not found");
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationVersionsAreImmutable) {
+  calibrations_.Create(MakeCalibration("laser-1", CalibrationKind::kLaser));
+  ExpectThrows<DatabaseError>(
+      [&] { db_->Execute("UPDATE calibrations SET rms_residual_mm = 0 WHERE id = 'laser-1'"); },
+      "calibration versions are immutable");
+  ExpectThrows<AlreadyExistsError>(
+      [&] { calibrations_.Create(MakeCalibration("laser-1", CalibrationKind::kLaser)); },
+      "calibrations/laser-1 already exists");
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationCreateValidates) {
+  Calibration no_pose = MakeCalibration("laser-1", CalibrationKind::kLaser);
+  no_pose.T_wrist_x.reset();
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(no_pose); },
+                                               "T_wrist_x is required for a laser calibration")
+                .field(),
+            "T_wrist_x");
+
+  Calibration bad_pose = MakeCalibration("laser-1", CalibrationKind::kLaser);
+  bad_pose.T_wrist_x->orientation = Eigen::Quaterniond(2.0, 0.0, 0.0, 0.0);
+  ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(bad_pose); },
+                                     "T_wrist_x has a quaternion of norm 2");
+
+  Calibration camera_with_pose = MakeCalibration("camera-1", CalibrationKind::kOverheadCamera);
+  camera_with_pose.T_wrist_x = Pose{};
+  ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(camera_with_pose); },
+                                     "T_wrist_x must be absent");
+
+  Calibration camera_without_parameters =
+      MakeCalibration("camera-1", CalibrationKind::kOverheadCamera);
+  camera_without_parameters.camera_parameters.clear();
+  ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(camera_without_parameters); },
+                                     "camera_parameters must not be empty");
+
+  Calibration negative = MakeCalibration("laser-1", CalibrationKind::kLaser);
+  negative.quality.inliers = -3;
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(negative); },
+                                               "quality.inliers must be >= 0, got -3")
+                .field(),
+            "quality.inliers");
+
+  Calibration nan = MakeCalibration("laser-1", CalibrationKind::kLaser);
+  nan.quality.rms_residual_mm = std::nan("");
+  ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(nan); },
+                                     "quality.rms_residual_mm must be finite and >= 0, got nan");
+
+  Calibration bad_id = MakeCalibration("Laser 1", CalibrationKind::kLaser);
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(bad_id); },
+                                               "id \"Laser 1\" is not a valid resource id")
+                .field(),
+            "id");
+
+  Calibration anonymous = MakeCalibration("laser-1", CalibrationKind::kLaser);
+  anonymous.produced_by.clear();
+  ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(anonymous); },
+                                     "produced_by must not be empty");
+  // Nothing of the refused creates was stored.
+  EXPECT_TRUE(calibrations_.List({}).items.empty());
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationDeleteRefusesActiveAndReferencedVersions) {
+  calibrations_.Create(MakeCalibration("laser-1", CalibrationKind::kLaser, 1));
+  calibrations_.Create(MakeCalibration("laser-2", CalibrationKind::kLaser, 2));
+  calibrations_.Create(MakeCalibration("laser-3", CalibrationKind::kLaser, 3));
+  ExpectThrows<FailedPreconditionError>([&] { calibrations_.Delete("laser-3"); },
+                                        "it is the active laser calibration");
+  edges_.Create(MakeEdgeModel("edge-1"));
+  Path path = MakePath("seam-1", "edge-1");
+  path.calibration_ids = {"laser-2"};
+  paths_.Create(path, CurvePoses(1, 10));
+  ExpectThrows<FailedPreconditionError>([&] { calibrations_.Delete("laser-2"); },
+                                        "cannot delete calibrations/laser-2: paths/seam-1");
+  calibrations_.Delete("laser-1");
+  ExpectThrows<NotFoundError>([&] { calibrations_.Get("laser-1"); },
+                              "calibrations/laser-1 not found");
+  ExpectThrows<NotFoundError>([&] { calibrations_.Delete("laser-1"); },
+                              "calibrations/laser-1 not found");
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationListPagesInCreationOrder) {
+  // Created out of id order, with two sharing a time: order is (create_time_us, id).
+  calibrations_.Create(MakeCalibration("c", CalibrationKind::kLaser, 30));
+  calibrations_.Create(MakeCalibration("b", CalibrationKind::kTool, 10));
+  calibrations_.Create(MakeCalibration("a", CalibrationKind::kLaser, 20));
+  calibrations_.Create(MakeCalibration("d", CalibrationKind::kLaser, 20));
+  calibrations_.Create(MakeCalibration("e", CalibrationKind::kOverheadCamera, 40));
+
+  std::vector<std::string> ids;
+  PageRequest request{2, ""};
+  int pages = 0;
+  do {
+    const Page<Calibration> page = calibrations_.List(request);
+    EXPECT_LE(page.items.size(), 2u);
+    for (const Calibration& c : page.items) {
+      ids.push_back(c.id);
+    }
+    request.page_token = page.next_page_token;
+    ++pages;
+  } while (!request.page_token.empty());
+  EXPECT_THAT(ids, ElementsAre("b", "a", "d", "c", "e"));
+  EXPECT_EQ(pages, 3);
+
+  const Page<Calibration> lasers = calibrations_.List({10, ""}, CalibrationKind::kLaser);
+  ASSERT_EQ(lasers.items.size(), 3u);
+  EXPECT_TRUE(lasers.next_page_token.empty());
+
+  // A token belongs to its List and filter.
+  const std::string token = calibrations_.List({1, ""}).next_page_token;
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>(
+                [&] {
+                  calibrations_.List({1, token}, CalibrationKind::kLaser);
+                },
+                "is not a token this List returned")
+                .field(),
+            "page_token");
+  ExpectThrows<InvalidArgumentError>(
+      [&] {
+        edges_.List({1, token});
+      },
+      "is not a token this List returned");
+  ExpectThrows<InvalidArgumentError>([&] { calibrations_.List({1, "zz"}); }, "page_token \"zz\"");
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>(
+                [&] {
+                  calibrations_.List({-1, ""});
+                },
+                "page_size must not be negative, got -1")
+                .field(),
+            "page_size");
+}
+
+// --- Edge models ------------------------------------------------------------------------------
+
+TEST_F(StorageRepositoriesTest, EdgeModelCreateGetListDelete) {
+  const EdgeModel created = edges_.Create(MakeEdgeModel("edge-1", 5));
+  const EdgeModel got = edges_.Get("edge-1");
+  EXPECT_EQ(got.display_name, created.display_name);
+  EXPECT_EQ(got.parameters_json, created.parameters_json);
+  EXPECT_EQ(got.sample_profile, Blob({9, 8, 7}));
+  EXPECT_EQ(got.produced_by, "operations/learn-edge-edge-1");
+  EXPECT_EQ(got.create_time_us, 5);
+
+  EdgeModel empty_profile = MakeEdgeModel("edge-2", 6);
+  empty_profile.sample_profile.clear();
+  edges_.Create(empty_profile);
+  EXPECT_TRUE(edges_.Get("edge-2").sample_profile.empty());
+
+  const Page<EdgeModel> page = edges_.List({1, ""});
+  ASSERT_EQ(page.items.size(), 1u);
+  EXPECT_EQ(page.items[0].id, "edge-1");
+  const Page<EdgeModel> next = edges_.List({1, page.next_page_token});
+  ASSERT_EQ(next.items.size(), 1u);
+  EXPECT_EQ(next.items[0].id, "edge-2");
+  EXPECT_TRUE(next.next_page_token.empty());
+
+  ExpectThrows<AlreadyExistsError>([&] { edges_.Create(MakeEdgeModel("edge-1")); },
+                                   "edgeModels/edge-1 already exists");
+  EdgeModel bad_json = MakeEdgeModel("edge-3");
+  bad_json.parameters_json = "{radius: 3";
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { edges_.Create(bad_json); },
+                                               "parameters_json is not valid JSON")
+                .field(),
+            "parameters_json");
+
+  paths_.Create(MakePath("seam-1", "edge-1"), CurvePoses(2, 3));
+  ExpectThrows<FailedPreconditionError>([&] { edges_.Delete("edge-1"); },
+                                        "cannot delete edgeModels/edge-1: paths/seam-1");
+  edges_.Delete("edge-2");
+  ExpectThrows<NotFoundError>([&] { edges_.Get("edge-2"); }, "edgeModels/edge-2 not found");
+  ExpectThrows<NotFoundError>([&] { edges_.Delete("edge-2"); }, "edgeModels/edge-2 not found");
+}
+
+// --- Reference parts --------------------------------------------------------------------------
+
+ReferencePart MakeReferencePart(const std::string& id, std::vector<std::string> calibration_ids) {
+  ReferencePart p;
+  p.id = id;
+  p.display_name = "Bracket";
+  p.key_areas_json = R"([{"name": "corner", "radius_mm": 15}])";
+  p.reference_scans = Blob(1000, 42);
+  p.template_png = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n', 0, 0, 0, 13};
+  p.calibration_ids = std::move(calibration_ids);
+  p.produced_by = "operations/teach-part-" + id;
+  return p;
+}
+
+TEST_F(StorageRepositoriesTest, ReferencePartCreateGetListDelete) {
+  calibrations_.Create(MakeCalibration("laser-1", CalibrationKind::kLaser));
+  calibrations_.Create(MakeCalibration("camera-1", CalibrationKind::kOverheadCamera));
+  const ReferencePart part = MakeReferencePart("bracket", {"laser-1", "camera-1"});
+  const ReferencePart created = parts_.Create(part);
+  EXPECT_THAT(created.calibration_ids, ElementsAre("camera-1", "laser-1"));  // Sorted.
+  const ReferencePart got = parts_.Get("bracket");
+  EXPECT_EQ(got.key_areas_json, part.key_areas_json);
+  EXPECT_EQ(got.reference_scans, part.reference_scans);
+  EXPECT_EQ(got.template_png, part.template_png);
+  EXPECT_THAT(got.calibration_ids, ElementsAre("camera-1", "laser-1"));
+  EXPECT_EQ(parts_.List({}).items.size(), 1u);
+
+  ReferencePart missing = MakeReferencePart("bracket-2", {"laser-1", "tool-7"});
+  const NotFoundError error = ExpectThrows<NotFoundError>(
+      [&] { parts_.Create(missing); },
+      "calibrations/tool-7 not found (calibration_ids[1] of referenceParts/bracket-2)");
+  EXPECT_EQ(error.resource_name(), "calibrations/tool-7");
+  EXPECT_THROW(parts_.Get("bracket-2"), NotFoundError);  // Rolled back as a whole.
+
+  ReferencePart repeated = MakeReferencePart("bracket-2", {"laser-1", "laser-1"});
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { parts_.Create(repeated); },
+                                               "calibration_ids[1] \"laser-1\" is listed twice")
+                .field(),
+            "calibration_ids[1]");
+  ReferencePart not_png = MakeReferencePart("bracket-2", {});
+  not_png.template_png = {1, 2, 3};
+  ExpectThrows<InvalidArgumentError>([&] { parts_.Create(not_png); },
+                                     "template_png is not a PNG file");
+
+  edges_.Create(MakeEdgeModel("edge-1"));
+  Path path = MakePath("seam-1", "edge-1");
+  path.reference_part_id = "bracket";
+  paths_.Create(path, CurvePoses(3, 4));
+  ExpectThrows<FailedPreconditionError>([&] { parts_.Delete("bracket"); },
+                                        "cannot delete referenceParts/bracket: paths/seam-1");
+  ExpectThrows<FailedPreconditionError>([&] { calibrations_.Delete("camera-1"); },
+                                        "it is the active overhead_camera calibration");
+  paths_.Delete("seam-1");
+  parts_.Delete("bracket");
+  ExpectThrows<NotFoundError>([&] { parts_.Get("bracket"); }, "referenceParts/bracket not found");
+}
+
+// --- Runs -------------------------------------------------------------------------------------
+
+class StorageRunsTest : public StorageRepositoriesTest {
+ protected:
+  void SetUp() override {
+    calibrations_.Create(MakeCalibration("tool-1", CalibrationKind::kTool));
+    calibrations_.Create(MakeCalibration("camera-1", CalibrationKind::kOverheadCamera));
+    edges_.Create(MakeEdgeModel("edge-1"));
+    paths_.Create(MakePath("seam-1", "edge-1"), CurvePoses(4, 100));
+    paths_.Create(MakePath("seam-2", "edge-1"), CurvePoses(5, 100));
+  }
+
+  storage::Run MakeRun(const std::string& id, const std::string& path_id, std::int64_t time_us) {
+    storage::Run run;
+    run.id = id;
+    run.path_id = path_id;
+    run.T_base_part.position_mm = Eigen::Vector3d(800.0, -120.5, 3.25);
+    run.T_base_part.orientation =
+        Eigen::Quaterniond(Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitZ()));
+    run.calibration_ids = {"tool-1", "camera-1"};
+    run.status = RunStatus::kSucceeded;
+    run.produced_by = "operations/execute-" + id;
+    run.create_time_us = time_us;
+    return run;
+  }
+};
+
+TEST_F(StorageRunsTest, RunTracesToItsPathAndCalibrations) {
+  const std::vector<TrackingErrorSample> samples = {{0.0, 0.02}, {0.5, -0.04}, {1.0, 0.01}};
+  const storage::Run created = runs_.Create(MakeRun("run-1", "seam-1", 100), samples);
+  EXPECT_EQ(created.tracking_error.sample_count, 3);
+  EXPECT_DOUBLE_EQ(*created.tracking_error.max_abs_error_mm, 0.04);
+  EXPECT_DOUBLE_EQ(*created.tracking_error.mean_abs_error_mm, 0.07 / 3.0);
+  EXPECT_DOUBLE_EQ(*created.tracking_error.rms_error_mm,
+                   std::sqrt((0.02 * 0.02 + 0.04 * 0.04 + 0.01 * 0.01) / 3.0));
+
+  const storage::Run got = runs_.Get("run-1");
+  EXPECT_EQ(got.path_id, "seam-1");
+  EXPECT_EQ(got.T_base_part, created.T_base_part);
+  EXPECT_THAT(got.calibration_ids, ElementsAre("camera-1", "tool-1"));
+  EXPECT_EQ(got.status, RunStatus::kSucceeded);
+  EXPECT_EQ(got.tracking_error.max_abs_error_mm, created.tracking_error.max_abs_error_mm);
+  EXPECT_EQ(runs_.LoadTrackingError("run-1"), samples);
+
+  // From a run back to the calibrations it used, in plain SQL.
+  const QueryResult trace = db_->Query(
+      "SELECT c.kind, c.id FROM run_calibrations AS rc JOIN calibrations AS c "
+      "ON c.id = rc.calibration_id WHERE rc.run_id = 'run-1' ORDER BY c.kind");
+  ASSERT_EQ(trace.rows.size(), 2u);
+  EXPECT_EQ(std::get<std::string>(trace.rows[0][1]), "camera-1");
+  EXPECT_EQ(std::get<std::string>(trace.rows[1][1]), "tool-1");
+
+  // The per-sample view.
+  const QueryResult worst = db_->Query(
+      "SELECT sample_index, s_mm, error_mm FROM run_tracking_error WHERE run_id = 'run-1' "
+      "ORDER BY abs(error_mm) DESC LIMIT 1");
+  ASSERT_EQ(worst.rows.size(), 1u);
+  EXPECT_EQ(std::get<std::int64_t>(worst.rows[0][0]), 1);
+  EXPECT_EQ(std::get<double>(worst.rows[0][2]), -0.04);
+
+  ExpectThrows<FailedPreconditionError>([&] { paths_.Delete("seam-1"); },
+                                        "cannot delete paths/seam-1: runs/run-1");
+  ExpectThrows<FailedPreconditionError>([&] { calibrations_.Delete("tool-1"); },
+                                        "active tool calibration");
+}
+
+TEST_F(StorageRunsTest, RunWithoutSamplesHasNoStatistics) {
+  storage::Run run = MakeRun("run-1", "seam-1", 100);
+  run.status = RunStatus::kCancelled;
+  run.status_message = "stopped by the operator";
+  runs_.Create(run, {});
+  const storage::Run got = runs_.Get("run-1");
+  EXPECT_EQ(got.status, RunStatus::kCancelled);
+  EXPECT_EQ(got.status_message, "stopped by the operator");
+  EXPECT_EQ(got.tracking_error.sample_count, 0);
+  EXPECT_FALSE(got.tracking_error.rms_error_mm.has_value());
+  EXPECT_TRUE(runs_.LoadTrackingError("run-1").empty());
+}
+
+TEST_F(StorageRunsTest, RunCreateValidatesAndRefers) {
+  ExpectThrows<NotFoundError>([&] { runs_.Create(MakeRun("run-1", "seam-9", 1), {}); },
+                              "paths/seam-9 not found (path_id of runs/run-1)");
+  storage::Run bad_pose = MakeRun("run-1", "seam-1", 1);
+  bad_pose.T_base_part.position_mm.y() = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { runs_.Create(bad_pose, {}); },
+                                               "T_base_part has a non-finite component")
+                .field(),
+            "T_base_part");
+  const std::vector<TrackingErrorSample> nan = {{0.0, 0.1}, {1.0, std::nan("")}};
+  EXPECT_EQ(
+      ExpectThrows<InvalidArgumentError>([&] { runs_.Create(MakeRun("run-1", "seam-1", 1), nan); },
+                                         "samples[1] must be finite, got s_mm 1, error_mm nan")
+          .field(),
+      "samples[1]");
+  runs_.Create(MakeRun("run-1", "seam-1", 1), {});
+  ExpectThrows<AlreadyExistsError>([&] { runs_.Create(MakeRun("run-1", "seam-1", 1), {}); },
+                                   "runs/run-1 already exists");
+}
+
+TEST_F(StorageRunsTest, RunListFiltersByPathAndDelete) {
+  runs_.Create(MakeRun("run-1", "seam-1", 1), {});
+  runs_.Create(MakeRun("run-2", "seam-2", 2), {});
+  runs_.Create(MakeRun("run-3", "seam-1", 3), {});
+  std::vector<std::string> ids;
+  PageRequest request{1, ""};
+  do {
+    const Page<storage::Run> page = runs_.List(request, std::string("seam-1"));
+    for (const storage::Run& r : page.items) {
+      ids.push_back(r.id);
+    }
+    request.page_token = page.next_page_token;
+  } while (!request.page_token.empty());
+  EXPECT_THAT(ids, ElementsAre("run-1", "run-3"));
+  EXPECT_EQ(runs_.List({}).items.size(), 3u);
+
+  runs_.Delete("run-1");
+  ExpectThrows<NotFoundError>([&] { runs_.Get("run-1"); }, "runs/run-1 not found");
+  ExpectThrows<NotFoundError>([&] { runs_.Delete("run-1"); }, "runs/run-1 not found");
+  ExpectThrows<NotFoundError>([&] { runs_.LoadTrackingError("run-1"); }, "runs/run-1 not found");
+  // The link rows went with it.
+  EXPECT_TRUE(db_->Query("SELECT 1 FROM run_calibrations WHERE run_id = 'run-1'").rows.empty());
+}
+
+// --- Audit log --------------------------------------------------------------------------------
+
+TEST_F(StorageRepositoriesTest, AuditLogAppendsAndPagesInOrder) {
+  const AuditEntry first = audit_.Append({0, 10, "alice", "CreatePath", "paths/seam-1", "{}"});
+  EXPECT_GT(first.sequence, 0);
+  EXPECT_EQ(first.time_us, 10);
+  audit_.Append({0, 0, "bob", "DeletePath", "paths/seam-1", ""});
+  audit_.Append({0, 0, "alice", "BackupDatabase", "", "copy.db"});
+
+  std::vector<std::string> actions;
+  PageRequest request{2, ""};
+  do {
+    const Page<AuditEntry> page = audit_.List(request);
+    for (const AuditEntry& e : page.items) {
+      actions.push_back(e.action);
+    }
+    request.page_token = page.next_page_token;
+  } while (!request.page_token.empty());
+  EXPECT_THAT(actions, ElementsAre("CreatePath", "DeletePath", "BackupDatabase"));
+
+  const Page<AuditEntry> about_path = audit_.List({}, std::string("paths/seam-1"));
+  ASSERT_EQ(about_path.items.size(), 2u);
+  EXPECT_EQ(about_path.items[1].actor, "bob");
+  EXPECT_GT(about_path.items[1].time_us, 10);
+
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>(
+                [&] {
+                  audit_.Append({0, 0, "", "x", "", ""});
+                },
+                "actor must not be empty")
+                .field(),
+            "actor");
+}
+
+}  // namespace
+}  // namespace cellsrv::storage
