@@ -4,9 +4,9 @@
 #include <spdlog/spdlog.h>
 
 #include "cellsrv/storage/errors.h"
+#include "cellsrv/storage/resources.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
-#include "server/cell/cell.h"
 
 namespace cellsrv::api {
 
@@ -93,11 +93,12 @@ std::string ParseResourceName(const std::string& value, const std::string& colle
                 field);
   }
   const std::string id = value.substr(prefix.size());
-  try {
-    ValidateResourceId(id, field);
-  } catch (const Error& e) {
+  if (!storage::IsValidResourceId(id)) {
     throw Error(ErrorCode::kInvalidArgument, "INVALID_RESOURCE_NAME",
-                fmt::format("{} '{}' is malformed: {}", field, value, e.what()), field);
+                fmt::format("{} '{}' is malformed: the id after '{}' must match "
+                            "[a-z][a-z0-9-]{{0,62}}",
+                            field, value, prefix),
+                field);
   }
   return id;
 }

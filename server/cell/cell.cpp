@@ -7,6 +7,7 @@
 
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/errors.h"
+#include "cellsrv/storage/resources.h"
 #include "server/cell/version.h"
 
 namespace cellsrv {
@@ -19,22 +20,6 @@ CellKind ParseCellKind(const std::string& text) {
 }
 
 const char* CellKindName(CellKind kind) { return kind == CellKind::kMock ? "mock" : "hardware"; }
-
-void ValidateResourceId(const std::string& id, const std::string& field) {
-  auto fail = [&](const char* why) {
-    throw Error(ErrorCode::kInvalidArgument, "INVALID_RESOURCE_ID",
-                fmt::format("{} '{}' is not a valid resource id: {}", field, id, why), field);
-  };
-  if (id.empty()) fail("it is empty");
-  if (id.size() > 63) fail("it is longer than 63 characters");
-  if (id.front() < 'a' || id.front() > 'z') fail("it must start with a lower-case letter");
-  if (id.back() == '-') fail("it must not end with '-'");
-  for (char c : id) {
-    if (!((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '-')) {
-      fail("only lower-case letters, digits and '-' are allowed");
-    }
-  }
-}
 
 const char* Cell::version() { return kCellServerVersion; }
 
@@ -72,7 +57,7 @@ OperationSnapshot Cell::StartBackup(const std::string& requested_id) {
     std::strftime(stamp, sizeof stamp, "cell-%Y%m%d-%H%M%S", &utc);
     id = stamp;
   }
-  ValidateResourceId(id, "backup_id");
+  storage::ValidateResourceId("backup_id", id);
   const auto dir = options_.data_dir / "backups";
   const auto dest = dir / (id + ".sqlite3");
   if (std::filesystem::exists(dest)) {

@@ -90,8 +90,4 @@ class Cell {
   OperationManager operations_;
 };
 
-/// Checks an AIP-122 resource id: 1 to 63 characters of [a-z0-9-], starting with a letter, not
-/// ending with '-'. Throws Error kInvalidArgument naming `field` and the value.
-void ValidateResourceId(const std::string& id, const std::string& field);
-
 }  // namespace cellsrv
