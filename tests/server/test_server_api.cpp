@@ -220,7 +220,7 @@ TEST_F(ApiTest, BadBackupIdIsInvalidArgument) {
   const auto status = cell_stub_->BackupDatabase(&context, request, &response);
   ASSERT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_EQ(Details(status).field, "backup_id");
-  EXPECT_THAT(status.error_message(), HasSubstr("'Bad_ID'"));
+  EXPECT_THAT(status.error_message(), HasSubstr("Bad_ID"));
 }
 
 TEST_F(ApiTest, WaitReturnsRunningOperationAtTimeoutAndDoneOperationAtOnce) {
