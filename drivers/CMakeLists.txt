@@ -1,5 +1,11 @@
-# Hardware vocabulary and driver interfaces (header-only so far); drivers/sim is the mock cell.
-add_library(cellsrv_drivers INTERFACE)
-target_include_directories(cellsrv_drivers INTERFACE
+# Hardware vocabulary and driver interfaces (robot, clock, lifecycle, errors); plain C++ and
+# Eigen, no gRPC. drivers/sim is the mock cell.
+add_library(cellsrv_drivers STATIC
+  src/driver.cpp
+  src/steady_clock.cpp)
+cell_project_target(cellsrv_drivers)
+target_include_directories(cellsrv_drivers PUBLIC
   "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")
-target_link_libraries(cellsrv_drivers INTERFACE Eigen3::Eigen)
+target_link_libraries(cellsrv_drivers PUBLIC Eigen3::Eigen)
+
+add_subdirectory(sim)
