@@ -5,5 +5,5 @@ install(FILES "${CMAKE_CURRENT_BINARY_DIR}/cell-server.service"
   DESTINATION lib/systemd/system)
 install(FILES sysusers-cell-server.conf RENAME cell-server.conf
   DESTINATION lib/sysusers.d)
-install(FILES cell-server.toml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/cell-server)
+install(FILES cell-server.toml mock-cell.toml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/cell-server)
 install(FILES "${PROJECT_SOURCE_DIR}/README.md" DESTINATION ${CMAKE_INSTALL_DOCDIR})

@@ -13,8 +13,8 @@ packages=(
   libgrpc++-dev libgrpc-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc grpc-proto
   # maths, geometry, vision
   libeigen3-dev libpcl-dev libopencv-dev
-  # mock cell: ray casting (Embree 3) and mesh files (Assimp: STL, PLY, OBJ)
-  libembree-dev libassimp-dev
+  # mock cell: ray casting (Embree 3; mesh files are read by our own loaders)
+  libembree-dev
   # logging, configuration, command lines, storage
   libspdlog-dev libfmt-dev libtomlplusplus-dev libcli11-dev libsqlite3-dev libsqlitecpp-dev sqlite3
   # tests and benchmarks

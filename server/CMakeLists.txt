@@ -1,10 +1,12 @@
 # The server core (no gRPC): the Cell, operations, procedures.
 configure_file(cell/version.h.in "${CMAKE_CURRENT_BINARY_DIR}/generated/server/cell/version.h" @ONLY)
-add_library(cellsrv_cell STATIC cell/cell.cpp cell/operations.cpp)
+add_library(cellsrv_cell STATIC cell/cell.cpp cell/mock_hardware.cpp cell/motion.cpp
+  cell/operations.cpp)
 cell_project_target(cellsrv_cell)
 target_include_directories(cellsrv_cell PUBLIC
   "${PROJECT_SOURCE_DIR}" "${CMAKE_CURRENT_BINARY_DIR}/generated")
-target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers spdlog::spdlog fmt::fmt
+target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers cellsrv_drivers_sim
+  spdlog::spdlog fmt::fmt
   Threads::Threads)
 
 # The gRPC edge: services, status mapping, proto conversion.

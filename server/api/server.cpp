@@ -24,6 +24,10 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address)
   builder.RegisterService(cell_service_.get());
   builder.RegisterService(operations_service_.get());
   builder.RegisterService(health_service_.get());
+  if (sim::MockCell* mock = cell.hardware().mock_cell()) {
+    sim_service_ = std::make_unique<SimServiceImpl>(cell, *mock);
+    builder.RegisterService(sim_service_.get());
+  }
   server_ = builder.BuildAndStart();
   if (!server_ || port == 0) {
     throw Error(

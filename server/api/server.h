@@ -1,7 +1,7 @@
 #pragma once
 
-// The gRPC edge of the cell server: CellService, OperationsService, the standard
-// grpc.health.v1.Health service and server reflection on one grpc::Server.
+// The gRPC edge of the cell server: CellService, OperationsService, SimService (mock cell only),
+// the standard grpc.health.v1.Health service and server reflection on one grpc::Server.
 
 #include <chrono>
 #include <memory>
@@ -16,6 +16,7 @@ namespace cellsrv::api {
 class CellServiceImpl;
 class OperationsServiceImpl;
 class HealthServiceImpl;
+class SimServiceImpl;
 
 class ApiServer {
  public:
@@ -44,6 +45,7 @@ class ApiServer {
   std::unique_ptr<CellServiceImpl> cell_service_;
   std::unique_ptr<OperationsServiceImpl> operations_service_;
   std::unique_ptr<HealthServiceImpl> health_service_;
+  std::unique_ptr<SimServiceImpl> sim_service_;  // mock cell only
   std::unique_ptr<grpc::Server> server_;
   std::string address_;
   bool shut_down_ = false;

@@ -1,11 +1,16 @@
 #include "server/api/services.h"
 
 #include <algorithm>
+#include <cmath>
+#include <limits>
 #include <regex>
 
 #include <fmt/format.h>
 #include <google/protobuf/util/time_util.h>
 
+#include <thread>
+
+#include "cellsrv/drivers/sim/mock_cell.h"
 #include "server/api/convert.h"
 #include "server/api/status.h"
 
@@ -39,8 +44,8 @@ OperationFilter ParseFilter(const std::string& text) {
   for (; it != end; ++it) {
     const std::string term = *it;
     std::smatch m;
-    const bool ok = std::regex_match(term, m, kTerm) &&
-                    (m[1] == "done" ? !m[3].matched : m[3].matched);
+    const bool ok =
+        std::regex_match(term, m, kTerm) && (m[1] == "done" ? !m[3].matched : m[3].matched);
     if (!ok) {
       throw Error(ErrorCode::kInvalidArgument, "INVALID_FILTER",
                   fmt::format("filter term '{}' is not understood; use done = true|false or "
@@ -76,8 +81,7 @@ steady_clock::time_point WaitDeadline(const cell::v1::WaitOperationRequest& requ
 
 }  // namespace
 
-grpc::Status CellServiceImpl::GetCellInfo(grpc::ServerContext*,
-                                          const cell::v1::GetCellInfoRequest*,
+grpc::Status CellServiceImpl::GetCellInfo(grpc::ServerContext*, const cell::v1::GetCellInfoRequest*,
                                           cell::v1::GetCellInfoResponse* response) {
   return Handle("CellService.GetCellInfo", [&] {
     auto* info = response->mutable_info();
@@ -86,6 +90,7 @@ grpc::Status CellServiceImpl::GetCellInfo(grpc::ServerContext*,
     info->set_database_path(cell_.database_path());
     info->set_database_schema_version(cell_.database_schema_version());
     *info->mutable_start_time() = ToProto(cell_.start_time());
+    for (const auto& d : cell_.Drivers()) *info->add_drivers() = ToProto(d);
   });
 }
 
@@ -96,6 +101,7 @@ grpc::Status CellServiceImpl::GetCellState(grpc::ServerContext*,
     const CellStatus status = cell_.Status();
     auto* state = response->mutable_state();
     state->set_mode(ToProto(status.mode));
+    for (const auto& d : cell_.Drivers()) *state->add_drivers() = ToProto(d);
     for (const auto& id : status.running_operations) {
       state->add_running_operations("operations/" + id);
     }
@@ -110,6 +116,142 @@ grpc::Status CellServiceImpl::BackupDatabase(grpc::ServerContext*,
                                              cell::v1::BackupDatabaseResponse* response) {
   return Handle("CellService.BackupDatabase", [&] {
     *response->mutable_operation() = ToProto(cell_.StartBackup(request->backup_id()));
+  });
+}
+
+grpc::Status CellServiceImpl::GetRobotState(grpc::ServerContext*,
+                                            const cell::v1::GetRobotStateRequest*,
+                                            cell::v1::GetRobotStateResponse* response) {
+  return Handle("CellService.GetRobotState",
+                [&] { *response->mutable_state() = ToProto(cell_.robot().ReadState()); });
+}
+
+grpc::Status CellServiceImpl::StreamRobotState(
+    grpc::ServerContext* context, const cell::v1::StreamRobotStateRequest* request,
+    grpc::ServerWriter<cell::v1::StreamRobotStateResponse>* writer) {
+  return Handle("CellService.StreamRobotState", [&] {
+    if (request->decimation() < 0 || request->decimation() > 250) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_DECIMATION",
+                  fmt::format("decimation must be 0 to 250, got {}", request->decimation()),
+                  "decimation");
+    }
+    if (request->max_messages() < 0) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_MAX_MESSAGES",
+                  fmt::format("max_messages must not be negative, got {}", request->max_messages()),
+                  "max_messages");
+    }
+    const std::uint64_t decimation = std::max(1, request->decimation());
+    Robot& robot = cell_.robot();
+    // Start with the latest cycle, then every cycle from the robot's history, so a slow
+    // network write costs latency, not data (up to the history's 30 s).
+    std::uint64_t last = robot.ReadState().sequence;
+    if (last > 0) --last;
+    std::int64_t sent = 0;
+    std::uint64_t dropped = 0;
+    while (!context->IsCancelled() && !cell_.operations().shutting_down()) {
+      const auto states = robot.ReadStatesSince(last);
+      for (const auto& state : states) {
+        if (last != 0 && state.sequence > last + 1) dropped += state.sequence - last - 1;
+        last = state.sequence;
+        if (state.sequence % decimation != 0) continue;
+        cell::v1::StreamRobotStateResponse message;
+        *message.mutable_state() = ToProto(state);
+        message.set_dropped_cycles(dropped);
+        dropped = 0;
+        if (!writer->Write(message)) return;  // the client went away
+        if (++sent == request->max_messages()) return;
+      }
+      // Polled in wall time: waiting on a paused simulated clock would advance it.
+      if (states.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+  });
+}
+
+grpc::Status CellServiceImpl::MoveTo(grpc::ServerContext*, const cell::v1::MoveToRequest* request,
+                                     cell::v1::MoveToResponse* response) {
+  return Handle("CellService.MoveTo", [&] {
+    MoveRequest move;
+    switch (request->target_case()) {
+      case cell::v1::MoveToRequest::kJoints:
+        move.target = JointsFromDegrees(request->joints().positions_deg(), "joints.positions_deg");
+        break;
+      case cell::v1::MoveToRequest::kBaseToolPose:
+        move.target = FromProto(request->base_tool_pose(), "base_tool_pose");
+        break;
+      case cell::v1::MoveToRequest::TARGET_NOT_SET:
+        throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                    "target is required: set joints or base_tool_pose", "target");
+    }
+    move.linear = request->kind() == cell::v1::MOTION_KIND_LINEAR;
+    if (request->speed_fraction() != 0.0) move.speed_fraction = request->speed_fraction();
+    if (request->speed_mm_per_s() != 0.0) move.speed_mm_per_s = request->speed_mm_per_s();
+    *response->mutable_operation() = ToProto(cell_.StartMoveTo(move));
+  });
+}
+
+grpc::Status CellServiceImpl::Jog(grpc::ServerContext*, const cell::v1::JogRequest* request,
+                                  cell::v1::JogResponse* response) {
+  return Handle("CellService.Jog", [&] {
+    constexpr double kDegToRad = M_PI / 180.0;
+    JogCommand command;
+    if (request->hold_ms() < 0 || request->hold_ms() > 1000) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_HOLD",
+                  fmt::format("hold_ms must be 0 to 1000, got {}", request->hold_ms()), "hold_ms");
+    }
+    if (request->hold_ms() > 0) command.hold = std::chrono::milliseconds(request->hold_ms());
+    switch (request->frame()) {
+      case cell::v1::JOG_FRAME_JOINT:
+        command.frame = JogFrame::kJoint;
+        command.velocity =
+            JointsFromDegrees(request->joint_speeds_deg_per_s(), "joint_speeds_deg_per_s");
+        break;
+      case cell::v1::JOG_FRAME_BASE:
+      case cell::v1::JOG_FRAME_TOOL: {
+        command.frame =
+            request->frame() == cell::v1::JOG_FRAME_BASE ? JogFrame::kBase : JogFrame::kTool;
+        const auto& v = request->linear_velocity();
+        const auto& w = request->angular_velocity();
+        command.velocity << v.x_mm_per_s(), v.y_mm_per_s(), v.z_mm_per_s(),
+            w.x_deg_per_s() * kDegToRad, w.y_deg_per_s() * kDegToRad, w.z_deg_per_s() * kDegToRad;
+        if (!command.velocity.allFinite()) {
+          throw Error(ErrorCode::kInvalidArgument, "INVALID_VELOCITY",
+                      "linear_velocity and angular_velocity must be finite", "linear_velocity");
+        }
+        break;
+      }
+      default:
+        throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                    "frame is required: JOG_FRAME_JOINT, JOG_FRAME_BASE or JOG_FRAME_TOOL",
+                    "frame");
+    }
+    *response->mutable_state() = ToProto(cell_.Jog(command));
+  });
+}
+
+grpc::Status CellServiceImpl::Stop(grpc::ServerContext*, const cell::v1::StopRequest*,
+                                   cell::v1::StopResponse* response) {
+  return Handle("CellService.Stop", [&] {
+    const StopResult result = cell_.Stop();
+    *response->mutable_state() = ToProto(result.state);
+    if (!result.cancelled_operation.empty()) {
+      response->set_cancelled_operation("operations/" + result.cancelled_operation);
+    }
+  });
+}
+
+grpc::Status CellServiceImpl::ResetProtectiveStop(grpc::ServerContext*,
+                                                  const cell::v1::ResetProtectiveStopRequest*,
+                                                  cell::v1::ResetProtectiveStopResponse* response) {
+  return Handle("CellService.ResetProtectiveStop",
+                [&] { *response->mutable_state() = ToProto(cell_.ResetProtectiveStop()); });
+}
+
+grpc::Status CellServiceImpl::SetTool(grpc::ServerContext*, const cell::v1::SetToolRequest* request,
+                                      cell::v1::SetToolResponse* response) {
+  return Handle("CellService.SetTool", [&] {
+    const Pose tool =
+        FromProto(request->wrist_tool_pose(), "wrist_tool_pose", request->has_wrist_tool_pose());
+    *response->mutable_state() = ToProto(cell_.SetTool(tool));
   });
 }
 
@@ -137,8 +279,9 @@ grpc::Status OperationsServiceImpl::ListOperations(grpc::ServerContext*,
     auto it = all.begin();
     if (!request->page_token().empty()) {
       // The token is the id of the last operation of the previous page.
-      it = std::find_if(all.begin(), all.end(),
-                        [&](const OperationSnapshot& op) { return op.id == request->page_token(); });
+      it = std::find_if(all.begin(), all.end(), [&](const OperationSnapshot& op) {
+        return op.id == request->page_token();
+      });
       if (it == all.end()) {
         throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_TOKEN",
                     "page_token is not from a previous ListOperations call, or has expired",
@@ -207,6 +350,132 @@ grpc::Status OperationsServiceImpl::WatchOperation(
       }
       op = ops.WaitForChange(id, sent_version, steady_clock::now() + kPollClient);
     }
+  });
+}
+
+namespace {
+
+cell::v1::SimClock ToProto(const sim::SimClock& clock) {
+  cell::v1::SimClock out;
+  *out.mutable_cell_time() = ToProtoDuration(clock.now());
+  out.set_cycles(clock.cycles());
+  const double factor = clock.real_time() ? clock.real_time_factor() : 0.0;
+  out.set_free_running(std::isinf(factor));
+  out.set_real_time_factor(std::isinf(factor) ? 0.0 : factor);
+  return out;
+}
+
+}  // namespace
+
+grpc::Status SimServiceImpl::GetRobotTruth(grpc::ServerContext*,
+                                           const cell::v1::GetRobotTruthRequest*,
+                                           cell::v1::GetRobotTruthResponse* response) {
+  return Handle("SimService.GetRobotTruth", [&] {
+    auto& robot = mock_.robot();
+    // Truth and report of one cycle: read both while no cycle passes in between.
+    RobotState reported;
+    Pose wrist;
+    Pose tool;
+    do {
+      reported = robot.ReadState();
+      wrist = robot.Truth().T_base_wrist();
+      tool = robot.Truth().T_base_tool();
+    } while (robot.ReadState().sequence != reported.sequence);
+    *response->mutable_cell_time() = ToProtoDuration(reported.time);
+    *response->mutable_true_base_wrist_pose() = ToProto(wrist);
+    *response->mutable_true_base_tool_pose() = ToProto(tool);
+    *response->mutable_true_wrist_tool_pose() = ToProto(robot.Truth().physical_T_wrist_tool());
+    *response->mutable_reported_state() = ToProto(reported);
+    response->set_flange_position_error_mm(
+        (wrist.position_mm - reported.T_base_wrist.position_mm).norm());
+  });
+}
+
+grpc::Status SimServiceImpl::InjectRobotFault(grpc::ServerContext*,
+                                              const cell::v1::InjectRobotFaultRequest* request,
+                                              cell::v1::InjectRobotFaultResponse* response) {
+  return Handle("SimService.InjectRobotFault", [&] {
+    auto& robot = mock_.robot();
+    switch (request->fault()) {
+      case cell::v1::ROBOT_FAULT_PROTECTIVE_STOP:
+        robot.TriggerProtectiveStop(request->reason().empty() ? "injected" : request->reason());
+        break;
+      case cell::v1::ROBOT_FAULT_EMERGENCY_STOP_PRESS:
+        robot.PressEmergencyStop();
+        break;
+      case cell::v1::ROBOT_FAULT_EMERGENCY_STOP_RELEASE:
+        robot.ReleaseEmergencyStop();
+        break;
+      case cell::v1::ROBOT_FAULT_LINK_LOSS:
+        robot.SetLinkLost(true);
+        break;
+      case cell::v1::ROBOT_FAULT_LINK_RESTORE:
+        robot.SetLinkLost(false);
+        break;
+      case cell::v1::ROBOT_FAULT_LATENCY_SPIKE:
+        if (request->latency_ms() < 1 || request->latency_ms() > 10000) {
+          throw Error(ErrorCode::kInvalidArgument, "INVALID_LATENCY",
+                      fmt::format("latency_ms must be 1 to 10000, got {}", request->latency_ms()),
+                      "latency_ms");
+        }
+        if (request->window_ms() < 1 || request->window_ms() > 600000) {
+          throw Error(ErrorCode::kInvalidArgument, "INVALID_WINDOW",
+                      fmt::format("window_ms must be 1 to 600000, got {}", request->window_ms()),
+                      "window_ms");
+        }
+        robot.InjectLatencySpike(std::chrono::milliseconds(request->latency_ms()),
+                                 std::chrono::milliseconds(request->window_ms()));
+        break;
+      default:
+        throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING", "fault is required",
+                    "fault");
+    }
+    *response->mutable_state() = ToProto(robot.ReadState());
+  });
+}
+
+grpc::Status SimServiceImpl::GetSimClock(grpc::ServerContext*, const cell::v1::GetSimClockRequest*,
+                                         cell::v1::GetSimClockResponse* response) {
+  return Handle("SimService.GetSimClock",
+                [&] { *response->mutable_clock() = ToProto(mock_.clock()); });
+}
+
+grpc::Status SimServiceImpl::SetSimClock(grpc::ServerContext*,
+                                         const cell::v1::SetSimClockRequest* request,
+                                         cell::v1::SetSimClockResponse* response) {
+  return Handle("SimService.SetSimClock", [&] {
+    const double factor = request->real_time_factor();
+    if (!request->free_running() && factor != 0.0 && !(factor >= 0.01 && factor <= 1000.0)) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_FACTOR",
+                  fmt::format("real_time_factor must be 0 (pause) or 0.01 to 1000, got {}", factor),
+                  "real_time_factor");
+    }
+    auto& clock = mock_.clock();
+    clock.StopRealTime();
+    if (request->free_running()) {
+      clock.StartRealTime(std::numeric_limits<double>::infinity());
+    } else if (factor > 0.0) {
+      clock.StartRealTime(factor);
+    }
+    *response->mutable_clock() = ToProto(clock);
+  });
+}
+
+grpc::Status SimServiceImpl::StepSimClock(grpc::ServerContext*,
+                                          const cell::v1::StepSimClockRequest* request,
+                                          cell::v1::StepSimClockResponse* response) {
+  return Handle("SimService.StepSimClock", [&] {
+    if (request->cycles() < 1 || request->cycles() > 1000000) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_CYCLES",
+                  fmt::format("cycles must be 1 to 1000000, got {}", request->cycles()), "cycles");
+    }
+    auto& clock = mock_.clock();
+    if (clock.real_time()) {
+      throw Error(ErrorCode::kFailedPrecondition, "CLOCK_RUNNING",
+                  "the simulated clock is running; pause it (SetSimClock 0) before stepping");
+    }
+    clock.StepCycles(request->cycles());
+    *response->mutable_clock() = ToProto(clock);
   });
 }
 

@@ -6,6 +6,7 @@
 
 #include "cell/v1/cell_service.grpc.pb.h"
 #include "cell/v1/operation.grpc.pb.h"
+#include "cell/v1/sim_service.grpc.pb.h"
 #include "server/cell/cell.h"
 
 namespace cellsrv::api {
@@ -14,7 +15,8 @@ class CellServiceImpl final : public cell::v1::CellService::Service {
  public:
   explicit CellServiceImpl(Cell& cell) : cell_(cell) {}
 
-  grpc::Status GetCellInfo(grpc::ServerContext* context, const cell::v1::GetCellInfoRequest* request,
+  grpc::Status GetCellInfo(grpc::ServerContext* context,
+                           const cell::v1::GetCellInfoRequest* request,
                            cell::v1::GetCellInfoResponse* response) override;
   grpc::Status GetCellState(grpc::ServerContext* context,
                             const cell::v1::GetCellStateRequest* request,
@@ -22,6 +24,23 @@ class CellServiceImpl final : public cell::v1::CellService::Service {
   grpc::Status BackupDatabase(grpc::ServerContext* context,
                               const cell::v1::BackupDatabaseRequest* request,
                               cell::v1::BackupDatabaseResponse* response) override;
+  grpc::Status GetRobotState(grpc::ServerContext* context,
+                             const cell::v1::GetRobotStateRequest* request,
+                             cell::v1::GetRobotStateResponse* response) override;
+  grpc::Status StreamRobotState(
+      grpc::ServerContext* context, const cell::v1::StreamRobotStateRequest* request,
+      grpc::ServerWriter<cell::v1::StreamRobotStateResponse>* writer) override;
+  grpc::Status MoveTo(grpc::ServerContext* context, const cell::v1::MoveToRequest* request,
+                      cell::v1::MoveToResponse* response) override;
+  grpc::Status Jog(grpc::ServerContext* context, const cell::v1::JogRequest* request,
+                   cell::v1::JogResponse* response) override;
+  grpc::Status Stop(grpc::ServerContext* context, const cell::v1::StopRequest* request,
+                    cell::v1::StopResponse* response) override;
+  grpc::Status ResetProtectiveStop(grpc::ServerContext* context,
+                                   const cell::v1::ResetProtectiveStopRequest* request,
+                                   cell::v1::ResetProtectiveStopResponse* response) override;
+  grpc::Status SetTool(grpc::ServerContext* context, const cell::v1::SetToolRequest* request,
+                       cell::v1::SetToolResponse* response) override;
 
  private:
   Cell& cell_;
@@ -43,12 +62,38 @@ class OperationsServiceImpl final : public cell::v1::OperationsService::Service 
   grpc::Status WaitOperation(grpc::ServerContext* context,
                              const cell::v1::WaitOperationRequest* request,
                              cell::v1::WaitOperationResponse* response) override;
-  grpc::Status WatchOperation(grpc::ServerContext* context,
-                              const cell::v1::WatchOperationRequest* request,
-                              grpc::ServerWriter<cell::v1::WatchOperationResponse>* writer) override;
+  grpc::Status WatchOperation(
+      grpc::ServerContext* context, const cell::v1::WatchOperationRequest* request,
+      grpc::ServerWriter<cell::v1::WatchOperationResponse>* writer) override;
 
  private:
   Cell& cell_;
+};
+
+/// The mock cell's simulation API; registered only when the cell is the mock cell.
+class SimServiceImpl final : public cell::v1::SimService::Service {
+ public:
+  SimServiceImpl(Cell& cell, sim::MockCell& mock) : cell_(cell), mock_(mock) {}
+
+  grpc::Status GetRobotTruth(grpc::ServerContext* context,
+                             const cell::v1::GetRobotTruthRequest* request,
+                             cell::v1::GetRobotTruthResponse* response) override;
+  grpc::Status InjectRobotFault(grpc::ServerContext* context,
+                                const cell::v1::InjectRobotFaultRequest* request,
+                                cell::v1::InjectRobotFaultResponse* response) override;
+  grpc::Status GetSimClock(grpc::ServerContext* context,
+                           const cell::v1::GetSimClockRequest* request,
+                           cell::v1::GetSimClockResponse* response) override;
+  grpc::Status SetSimClock(grpc::ServerContext* context,
+                           const cell::v1::SetSimClockRequest* request,
+                           cell::v1::SetSimClockResponse* response) override;
+  grpc::Status StepSimClock(grpc::ServerContext* context,
+                            const cell::v1::StepSimClockRequest* request,
+                            cell::v1::StepSimClockResponse* response) override;
+
+ private:
+  Cell& cell_;
+  sim::MockCell& mock_;
 };
 
 }  // namespace cellsrv::api

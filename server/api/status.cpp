@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cellsrv/drivers/errors.h"
 #include "cellsrv/storage/errors.h"
 #include "cellsrv/storage/resources.h"
 #include "google/rpc/error_details.pb.h"
@@ -10,8 +11,8 @@
 
 namespace cellsrv::api {
 
-grpc::Status MakeStatus(grpc::StatusCode code, const std::string& reason, const std::string& message,
-                        const std::string& field) {
+grpc::Status MakeStatus(grpc::StatusCode code, const std::string& reason,
+                        const std::string& message, const std::string& field) {
   google::rpc::ErrorInfo info;
   info.set_reason(reason);
   info.set_domain(kErrorDomain);
@@ -49,12 +50,38 @@ grpc::StatusCode ToGrpcCode(ErrorCode code) {
   return grpc::StatusCode::INTERNAL;
 }
 
+grpc::StatusCode ToGrpcCode(DriverErrorReason reason) {
+  switch (reason) {
+    case DriverErrorReason::kInvalidArgument:
+      return grpc::StatusCode::INVALID_ARGUMENT;
+    case DriverErrorReason::kLinkLost:
+      return grpc::StatusCode::UNAVAILABLE;
+    case DriverErrorReason::kRobotMoving:
+      return grpc::StatusCode::ABORTED;
+    case DriverErrorReason::kConfiguration:
+      return grpc::StatusCode::INTERNAL;
+    case DriverErrorReason::kNotConfigured:
+    case DriverErrorReason::kNotActive:
+    case DriverErrorReason::kInvalidTransition:
+    case DriverErrorReason::kProtectiveStop:
+    case DriverErrorReason::kEmergencyStop:
+    case DriverErrorReason::kOutOfReach:
+    case DriverErrorReason::kJointLimit:
+    case DriverErrorReason::kSingular:
+      return grpc::StatusCode::FAILED_PRECONDITION;
+  }
+  return grpc::StatusCode::INTERNAL;
+}
+
 grpc::Status CurrentExceptionToStatus(const char* method) {
   try {
     throw;
   } catch (const Error& e) {
     if (e.code() == ErrorCode::kInternal) spdlog::error("{}: {}", method, e.what());
     return MakeStatus(ToGrpcCode(e.code()), e.reason(), e.what(), e.field());
+  } catch (const DriverError& e) {
+    return MakeStatus(ToGrpcCode(e.reason()), std::string(ReasonName(e.reason())), e.what(),
+                      e.joint_index() >= 0 ? fmt::format("joints[{}]", e.joint_index()) : "");
   } catch (const storage::InvalidArgumentError& e) {
     return MakeStatus(grpc::StatusCode::INVALID_ARGUMENT, "INVALID_ARGUMENT", e.what(), e.field());
   } catch (const storage::NotFoundError& e) {
@@ -71,7 +98,8 @@ grpc::Status CurrentExceptionToStatus(const char* method) {
     return MakeStatus(grpc::StatusCode::INTERNAL, "DATABASE_ERROR", e.what());
   } catch (const std::exception& e) {
     spdlog::error("{}: internal error: {}", method, e.what());
-    return MakeStatus(grpc::StatusCode::INTERNAL, "INTERNAL", fmt::format("internal error: {}", e.what()));
+    return MakeStatus(grpc::StatusCode::INTERNAL, "INTERNAL",
+                      fmt::format("internal error: {}", e.what()));
   } catch (...) {
     spdlog::error("{}: unknown exception", method);
     return MakeStatus(grpc::StatusCode::INTERNAL, "INTERNAL", "internal error");

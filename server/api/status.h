@@ -9,6 +9,7 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "cellsrv/drivers/errors.h"
 #include "server/cell/errors.h"
 
 namespace cellsrv::api {
@@ -17,10 +18,13 @@ inline constexpr char kErrorDomain[] = "cell.v1";
 
 /// A status carrying a google.rpc.Status with one google.rpc.ErrorInfo (reason, domain, and the
 /// field in metadata when given) in the grpc-status-details-bin trailer.
-grpc::Status MakeStatus(grpc::StatusCode code, const std::string& reason, const std::string& message,
-                        const std::string& field = {});
+grpc::Status MakeStatus(grpc::StatusCode code, const std::string& reason,
+                        const std::string& message, const std::string& field = {});
 
 grpc::StatusCode ToGrpcCode(ErrorCode code);
+/// Refusals of a robot that is not ready or a target it cannot reach are FAILED_PRECONDITION;
+/// malformed requests INVALID_ARGUMENT; a lost link UNAVAILABLE; "robot moving" ABORTED.
+grpc::StatusCode ToGrpcCode(DriverErrorReason reason);
 
 /// Converts the exception in flight (call inside a catch block) into a status, logging internal
 /// errors with the method name.

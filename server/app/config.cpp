@@ -38,8 +38,8 @@ void LoadConfigFile(const std::string& path, ServerConfig& config) {
     throw std::runtime_error(fmt::format("{}:{}:{}: {}", path, e.source().begin.line,
                                          e.source().begin.column, e.description()));
   }
-  static const char* kKnown[] = {"listen_address", "data_dir",          "cell_kind",
-                                 "log_level",      "shutdown_drain_ms", "ready_file"};
+  static const char* kKnown[] = {"listen_address",    "data_dir",   "cell_kind",       "log_level",
+                                 "shutdown_drain_ms", "ready_file", "mock_cell_config"};
   for (const auto& [key, value] : table) {
     bool known = false;
     for (const char* k : kKnown) known = known || key.str() == k;
@@ -51,6 +51,7 @@ void LoadConfigFile(const std::string& path, ServerConfig& config) {
   Read(table, path, "log_level", config.log_level);
   Read(table, path, "shutdown_drain_ms", config.shutdown_drain_ms);
   Read(table, path, "ready_file", config.ready_file);
+  Read(table, path, "mock_cell_config", config.mock_cell_config);
 }
 
 bool ParseConfig(int argc, const char* const* argv, ServerConfig& config, int& exit_code) {
@@ -72,6 +73,9 @@ bool ParseConfig(int argc, const char* const* argv, ServerConfig& config, int& e
                     ->check(CLI::Range(0, 60000));
   auto* ready = cli.add_option("--ready-file", flags.ready_file,
                                "write the bound address to this file once serving");
+  auto* mock = cli.add_option("--mock-cell-config", flags.mock_cell_config,
+                              "mock cell TOML (default: built-in defaults)")
+                   ->check(CLI::ExistingFile);
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -91,6 +95,7 @@ bool ParseConfig(int argc, const char* const* argv, ServerConfig& config, int& e
   if (*level) config.log_level = flags.log_level;
   if (*drain) config.shutdown_drain_ms = flags.shutdown_drain_ms;
   if (*ready) config.ready_file = flags.ready_file;
+  if (*mock) config.mock_cell_config = flags.mock_cell_config;
   return true;
 }
 

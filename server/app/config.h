@@ -14,6 +14,8 @@ struct ServerConfig {
   std::string log_level = "info";                  ///< trace, debug, info, warn, error.
   int shutdown_drain_ms = 5000;                    ///< In-flight calls get this long after SIGTERM.
   std::string ready_file;  ///< If set, the bound address is written here once serving.
+  /// Mock cell configuration (TOML, see deploy/mock-cell.toml); empty: the built-in defaults.
+  std::string mock_cell_config;
 };
 
 /// Parses argv. Returns false with `exit_code` set when the process should exit at once

@@ -15,6 +15,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "cellsrv/drivers/sim/mock_cell.h"
 #include "cellsrv/storage/database.h"
 #include "server/api/server.h"
 #include "server/app/config.h"
@@ -64,7 +65,11 @@ int Run(const cellsrv::app::ServerConfig& config) {
   std::filesystem::create_directories(config.data_dir);
   const auto db_path = (std::filesystem::path(config.data_dir) / "cell.sqlite3").string();
   auto database = cellsrv::storage::Database::Open(db_path);
-  cellsrv::Cell cell({.kind = kind, .data_dir = config.data_dir}, std::move(database));
+  const auto mock_config = config.mock_cell_config.empty()
+                               ? cellsrv::sim::MockCellConfig{}
+                               : cellsrv::sim::LoadMockCellConfig(config.mock_cell_config);
+  cellsrv::Cell cell({.kind = kind, .data_dir = config.data_dir}, std::move(database),
+                     cellsrv::MakeMockHardware(mock_config));
   cellsrv::api::ApiServer server(cell, config.listen_address);
 
   spdlog::info("cell-server {} serving on {} (database {}, schema v{}, cell kind {})",

@@ -23,11 +23,15 @@ const char* CellKindName(CellKind kind) { return kind == CellKind::kMock ? "mock
 
 const char* Cell::version() { return kCellServerVersion; }
 
-Cell::Cell(const Options& options, std::unique_ptr<storage::Database> database)
+Cell::Cell(const Options& options, std::unique_ptr<storage::Database> database,
+           std::unique_ptr<CellHardware> hardware)
     : options_(options),
       start_time_(std::chrono::system_clock::now()),
       database_(std::move(database)),
-      database_path_(database_->path()) {}
+      database_path_(database_->path()),
+      hardware_(std::move(hardware)) {
+  hardware_->Start();
+}
 
 Cell::~Cell() { Shutdown(); }
 
@@ -39,12 +43,24 @@ CellStatus Cell::Status() const {
   CellStatus status;
   status.running_operations = operations_.Running();
   status.motion_operation = operations_.MotionOperation();
+  bool fault = false;
+  for (const Driver* d : hardware_->drivers()) fault = fault || d->state() == Lifecycle::kFault;
   if (operations_.shutting_down()) {
     status.mode = CellMode::kShuttingDown;
+  } else if (fault) {
+    status.mode = CellMode::kFault;
   } else if (!status.running_operations.empty()) {
     status.mode = CellMode::kBusy;
   }
   return status;
+}
+
+std::vector<DriverStatus> Cell::Drivers() const {
+  std::vector<DriverStatus> out;
+  for (const Driver* d : hardware_->drivers()) {
+    out.push_back({d->id(), d->type(), d->model(), d->state(), d->fault_reason()});
+  }
+  return out;
 }
 
 OperationSnapshot Cell::StartBackup(const std::string& requested_id) {
@@ -98,6 +114,9 @@ OperationSnapshot Cell::StartBackup(const std::string& requested_id) {
       });
 }
 
-void Cell::Shutdown() { operations_.Shutdown(); }
+void Cell::Shutdown() {
+  operations_.Shutdown();
+  hardware_->Stop();
+}
 
 }  // namespace cellsrv

@@ -11,8 +11,11 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <variant>
 #include <vector>
 
+#include "cellsrv/drivers/robot.h"
+#include "server/cell/hardware.h"
 #include "server/cell/operations.h"
 
 namespace cellsrv {
@@ -34,6 +37,35 @@ struct CellStatus {
   std::string motion_operation;                 ///< Operation id, or empty.
 };
 
+struct DriverStatus {
+  std::string id;
+  std::string type;
+  std::string model;
+  Lifecycle state = Lifecycle::kUnconfigured;
+  std::string fault_reason;
+};
+
+/// A MoveTo request in the core's units.
+struct MoveRequest {
+  /// Joint positions [rad], or a tool-centre-point pose T_base_tool of the active tool.
+  std::variant<JointVector, Pose> target;
+  bool linear = false;           ///< Straight line of the TCP (needs a pose target).
+  double speed_fraction = 0.25;  ///< Joint motion: (0, 1] of each joint's maximum speed.
+  double speed_mm_per_s = 50.0;  ///< Linear motion: (0, 250].
+};
+
+/// Result of a move_to operation.
+struct MoveResult {
+  RobotState final_state;
+  double position_error_mm = 0.0;  ///< Reached TCP position vs target (nominal kinematics).
+};
+
+/// Result of Cell::Stop.
+struct StopResult {
+  RobotState state;
+  std::string cancelled_operation;  ///< Operation id, or empty.
+};
+
 /// Result of a backup_database operation.
 struct BackupResult {
   std::string path;
@@ -49,7 +81,9 @@ class Cell {
     int backup_pages_per_step = 256;         ///< Progress granularity of backups.
   };
 
-  Cell(const Options& options, std::unique_ptr<storage::Database> database);
+  /// Starts the hardware (drivers ACTIVE, clock running). Throws DriverError if it cannot.
+  Cell(const Options& options, std::unique_ptr<storage::Database> database,
+       std::unique_ptr<CellHardware> hardware);
   ~Cell();
   Cell(const Cell&) = delete;
   Cell& operator=(const Cell&) = delete;
@@ -72,6 +106,25 @@ class Cell {
   int database_schema_version();
 
   CellStatus Status() const;
+  std::vector<DriverStatus> Drivers() const;
+
+  CellHardware& hardware() { return *hardware_; }
+  Robot& robot() { return hardware_->robot(); }
+
+  /// Validates the target (reach, joint limits, singularities on linear paths, speeds) and
+  /// starts the motion and its move_to operation. Throws before anything moves: Error
+  /// kInvalidArgument naming the field for bad speeds or a linear move to joints, DriverError
+  /// (kOutOfReach, kJointLimit, kSingular, kNotActive, ...) from the robot, Error kAborted
+  /// (ROBOT_BUSY) while another motion operation or a jog runs. Cancelling the operation stops
+  /// the robot.
+  OperationSnapshot StartMoveTo(const MoveRequest& request);
+  /// Hold-to-run jog; Error kAborted (ROBOT_BUSY) while a motion operation runs.
+  RobotState Jog(const JogCommand& command);
+  /// Controlled stop; always allowed. Cancels the motion operation, if any.
+  StopResult Stop();
+  RobotState ResetProtectiveStop();
+  /// Error kAborted (ROBOT_BUSY) while a motion operation runs.
+  RobotState SetTool(const Pose& T_wrist_tool);
 
   /// Starts an online copy of the database into data_dir/backups/<backup_id>.sqlite3. An empty
   /// id becomes "cell-YYYYMMDD-HHMMSS". Throws kInvalidArgument (field `backup_id`) for a bad id
@@ -87,6 +140,9 @@ class Cell {
   std::mutex database_mutex_;
   std::unique_ptr<storage::Database> database_;
   std::string database_path_;
+  std::unique_ptr<CellHardware> hardware_;
+  // Serialises starting motion (MoveTo, Jog, SetTool) against the motion-operation slot.
+  std::mutex motion_mutex_;
   OperationManager operations_;
 };
 

@@ -12,6 +12,7 @@
 
 #include "cell/v1/cell_service.grpc.pb.h"
 #include "cell/v1/operation.grpc.pb.h"
+#include "cellsrv/drivers/sim/mock_cell.h"
 #include "cellsrv/storage/database.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
@@ -51,7 +52,7 @@ class ApiTest : public ::testing::Test {
     std::filesystem::remove_all(data_dir_);
     cell_ = std::make_unique<Cell>(
         Cell::Options{.kind = CellKind::kMock, .data_dir = data_dir_, .backup_pages_per_step = 1},
-        storage::Database::Open(":memory:"));
+        storage::Database::Open(":memory:"), MakeMockHardware(sim::MockCellConfig{}));
     server_ = std::make_unique<ApiServer>(*cell_, "127.0.0.1:0");
     auto channel = server_->InProcessChannel();
     cell_stub_ = v1::CellService::NewStub(channel);
@@ -114,6 +115,10 @@ TEST_F(ApiTest, GetCellInfoDescribesTheServer) {
   EXPECT_EQ(response.info().database_schema_version(),
             storage::Database::supported_schema_version());
   EXPECT_GT(response.info().start_time().seconds(), 0);
+  ASSERT_EQ(response.info().drivers_size(), 1);
+  EXPECT_EQ(response.info().drivers(0).id(), "robot");
+  EXPECT_EQ(response.info().drivers(0).type(), "robot");
+  EXPECT_EQ(response.info().drivers(0).state(), v1::LIFECYCLE_STATE_ACTIVE);
 }
 
 TEST_F(ApiTest, MalformedOperationNameIsInvalidArgumentNamingTheField) {

@@ -14,8 +14,8 @@ namespace {
 using ::testing::HasSubstr;
 
 std::string WriteFile(const std::string& name, const std::string& text) {
-  const auto path = std::filesystem::temp_directory_path() /
-                    (name + "-" + std::to_string(::getpid()) + ".toml");
+  const auto path =
+      std::filesystem::temp_directory_path() / (name + "-" + std::to_string(::getpid()) + ".toml");
   std::ofstream(path) << text;
   return path.string();
 }
@@ -33,8 +33,9 @@ TEST(ServerConfig, DefaultsAreDocumented) {
 }
 
 TEST(ServerConfig, FlagsOverrideTheFile) {
-  const auto file = WriteFile("cfg", "listen_address = \"127.0.0.1:6000\"\ndata_dir = \"/tmp/x\"\n"
-                                     "log_level = \"debug\"\n");
+  const auto file = WriteFile("cfg",
+                              "listen_address = \"127.0.0.1:6000\"\ndata_dir = \"/tmp/x\"\n"
+                              "log_level = \"debug\"\n");
   ServerConfig config;
   int exit_code = -1;
   const char* argv[] = {"cell-server", "--config", file.c_str(), "--listen", "127.0.0.1:7000"};

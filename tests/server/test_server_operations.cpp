@@ -58,9 +58,8 @@ TEST(OperationManager, ErrorsKeepTheirCodeAndReason) {
   EXPECT_EQ(done.error->reason, "BALL_NOT_FOUND");
   EXPECT_EQ(done.error->message, "no ball in view");
 
-  const auto other = manager.Start({.kind = "test"}, [](OperationContext&) -> std::any {
-    throw std::runtime_error("boom");
-  });
+  const auto other = manager.Start(
+      {.kind = "test"}, [](OperationContext&) -> std::any { throw std::runtime_error("boom"); });
   const auto failed = manager.WaitDone(other.id, Soon());
   ASSERT_TRUE(failed.error.has_value());
   EXPECT_EQ(failed.error->code, ErrorCode::kInternal);
@@ -105,7 +104,8 @@ TEST(OperationManager, OneMotionOperationAtATime) {
                                     [&](OperationContext& c) { return gate.Run(c); });
   EXPECT_EQ(manager.MotionOperation(), motion.id);
   try {
-    manager.Start({.kind = "move", .moves_robot = true}, [](OperationContext&) { return std::any{}; });
+    manager.Start({.kind = "move", .moves_robot = true},
+                  [](OperationContext&) { return std::any{}; });
     FAIL() << "a second motion operation started";
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::kAborted);

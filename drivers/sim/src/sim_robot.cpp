@@ -202,6 +202,16 @@ RobotState SimRobot::ReadState() const {
   return state;
 }
 
+std::vector<RobotState> SimRobot::ReadStatesSince(std::uint64_t after_sequence) const {
+  std::lock_guard lock(mutex_);
+  lifecycle_.RequireConfigured();
+  // The history is ordered by sequence: find the first newer state by bisection.
+  const auto first = std::upper_bound(
+      history_.begin(), history_.end(), after_sequence,
+      [](std::uint64_t seq, const RobotState& state) { return seq < state.sequence; });
+  return std::vector<RobotState>(first, history_.end());
+}
+
 ReachabilityResult SimRobot::CheckReachable(const Pose& T_base_tool) const {
   std::lock_guard lock(mutex_);
   lifecycle_.RequireConfigured();
@@ -803,7 +813,11 @@ void SimRobot::UpdateState(CellTime now) {
   s.faults.link_lost = link_lost_;
   s.motion_id = motion_id_;
   s.motion_status = motion_status_;
-  if (!link_lost_) received_state_ = s;
+  if (!link_lost_) {
+    received_state_ = s;
+    history_.push_back(s);
+    if (history_.size() > kStateHistoryCycles) history_.pop_front();
+  }
 }
 
 RobotMode SimRobot::CurrentMode() const {

@@ -40,6 +40,13 @@ class Robot : public Driver {
   /// with faults.link_lost set.
   virtual RobotState ReadState() const = 0;
 
+  /// How many controller cycles ReadStatesSince() can return at least (30 s at 250 Hz).
+  static constexpr std::size_t kStateHistoryCycles = 7500;
+  /// Every cycle's state received since `after_sequence` (exclusive), oldest first: the states of
+  /// up to the last kStateHistoryCycles cycles. A caller that reads at least that often sees every
+  /// cycle; a gap in the sequence numbers means it fell further behind (or the link was down).
+  virtual std::vector<RobotState> ReadStatesSince(std::uint64_t after_sequence) const = 0;
+
   /// Inverse kinematics of a TCP pose with the active tool: reachable, and the solution nearest to
   /// the current joints that respects the joint limits; otherwise the reason (kOutOfReach,
   /// kJointLimit with the joint and its values). Near-singular targets are reachable (a PTP move

@@ -164,6 +164,7 @@ class SimRobot final : public Robot, public SimDevice {
   // Robot.
   const JointLimits& limits() const override { return nominal_.limits(); }
   RobotState ReadState() const override;
+  std::vector<RobotState> ReadStatesSince(std::uint64_t after_sequence) const override;
   ReachabilityResult CheckReachable(const Pose& T_base_tool) const override;
   ReachabilityResult CheckJoints(const JointVector& joints) const override;
   std::vector<JointVector> InverseKinematics(const Pose& T_base_tool) const override;
@@ -315,7 +316,8 @@ class SimRobot final : public Robot, public SimDevice {
 
   // Reported state.
   RobotState state_;
-  RobotState received_state_;  // what the PC last received (differs while the link is down)
+  RobotState received_state_;       // what the PC last received (differs while the link is down)
+  std::deque<RobotState> history_;  // the last kStateHistoryCycles received cycle states
   Eigen::Vector3d previous_tcp_;
 
   // Latch link.

@@ -1,0 +1,40 @@
+#pragma once
+
+// The hardware a Cell owns: the drivers and the cell clock. The mock cell is one implementation
+// (MakeMockHardware); a cell with real devices is another.
+
+#include <memory>
+#include <vector>
+
+#include "cellsrv/drivers/clock.h"
+#include "cellsrv/drivers/robot.h"
+
+namespace cellsrv {
+namespace sim {
+class MockCell;
+struct MockCellConfig;
+}  // namespace sim
+
+class CellHardware {
+ public:
+  virtual ~CellHardware() = default;
+
+  virtual Robot& robot() = 0;
+  virtual Clock& clock() = 0;
+  /// Every driver, for the cell's info and state.
+  virtual std::vector<const Driver*> drivers() const = 0;
+  /// The simulation behind a mock cell (ground truth, faults, clock control); nullptr on real
+  /// hardware.
+  virtual sim::MockCell* mock_cell() { return nullptr; }
+
+  /// Brings the drivers to ACTIVE and starts the clock. Throws DriverError when a device cannot.
+  virtual void Start() = 0;
+  /// Stops any motion and deactivates the drivers; idempotent, never throws.
+  virtual void Stop() = 0;
+};
+
+/// The mock cell (drivers/sim) as the cell's hardware, its clock running at the configuration's
+/// real-time factor from Start() on.
+std::unique_ptr<CellHardware> MakeMockHardware(const sim::MockCellConfig& config);
+
+}  // namespace cellsrv
