@@ -2,6 +2,8 @@
 
 #include <chrono>
 
+#include <spdlog/spdlog.h>
+
 namespace cellsrv::api {
 
 namespace {
@@ -64,7 +66,11 @@ grpc::Status HealthServiceImpl::Watch(grpc::ServerContext* context,
       first = false;
       lock.unlock();
       if (!writer->Write(response)) return grpc::Status::OK;  // the client went away
-      if (ended) return grpc::Status::OK;
+      if (ended) {
+        spdlog::debug("health watch of '{}' ended: the server is shutting down",
+                      request->service());
+        return grpc::Status::OK;
+      }
       lock.lock();
     }
     changed_.wait_for(lock, kPollClient, [&] { return version_ != sent_version; });

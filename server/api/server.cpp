@@ -11,8 +11,8 @@ namespace cellsrv::api {
 
 ApiServer::ApiServer(Cell& cell, const std::string& listen_address)
     : cell_(cell),
-      cell_service_(std::make_unique<CellServiceImpl>(cell)),
-      operations_service_(std::make_unique<OperationsServiceImpl>(cell)),
+      cell_service_(std::make_unique<CellServiceImpl>(cell, gate_)),
+      operations_service_(std::make_unique<OperationsServiceImpl>(cell, gate_)),
       health_service_(std::make_unique<HealthServiceImpl>(
           std::set<std::string>{cell::v1::CellService::service_full_name(),
                                 cell::v1::OperationsService::service_full_name()})) {
@@ -25,7 +25,7 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address)
   builder.RegisterService(operations_service_.get());
   builder.RegisterService(health_service_.get());
   if (sim::MockCell* mock = cell.hardware().mock_cell()) {
-    sim_service_ = std::make_unique<SimServiceImpl>(cell, *mock);
+    sim_service_ = std::make_unique<SimServiceImpl>(*mock, gate_);
     builder.RegisterService(sim_service_.get());
   }
   server_ = builder.BuildAndStart();
@@ -49,11 +49,18 @@ std::shared_ptr<grpc::Channel> ApiServer::InProcessChannel() {
 void ApiServer::Shutdown(std::chrono::milliseconds drain) {
   if (shut_down_) return;
   shut_down_ = true;
-  // Watchers learn NOT_SERVING and their streams end, so they do not hold up the drain.
+  const auto deadline = std::chrono::steady_clock::now() + drain;
+  // New calls are refused from here on; health watchers learn NOT_SERVING and their streams end.
+  gate_.Close();
   health_service_->Shutdown();
-  // Operations first: a running operation winds down (the robot stops) before its watchers go.
+  // Operations first: a running operation winds down (the robot stops) and the streams that
+  // follow it end.
   cell_.Shutdown();
-  server_->Shutdown(std::chrono::system_clock::now() + drain);
+  if (!gate_.WaitIdle(deadline)) {
+    spdlog::warn("calls still in flight after the {} ms drain; cancelling them", drain.count());
+  }
+  // Whatever is left is cancelled; connections are closed without waiting for the clients.
+  server_->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(100));
   server_->Wait();
 }
 

@@ -9,6 +9,7 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "server/api/status.h"
 #include "server/cell/cell.h"
 
 namespace cellsrv::api {
@@ -42,6 +43,7 @@ class ApiServer {
 
  private:
   Cell& cell_;
+  CallGate gate_;
   std::unique_ptr<CellServiceImpl> cell_service_;
   std::unique_ptr<OperationsServiceImpl> operations_service_;
   std::unique_ptr<HealthServiceImpl> health_service_;

@@ -83,7 +83,7 @@ steady_clock::time_point WaitDeadline(const cell::v1::WaitOperationRequest& requ
 
 grpc::Status CellServiceImpl::GetCellInfo(grpc::ServerContext*, const cell::v1::GetCellInfoRequest*,
                                           cell::v1::GetCellInfoResponse* response) {
-  return Handle("CellService.GetCellInfo", [&] {
+  return Handle("CellService.GetCellInfo", gate_, [&] {
     auto* info = response->mutable_info();
     info->set_server_version(Cell::version());
     info->set_cell_kind(ToProto(cell_.kind()));
@@ -97,7 +97,7 @@ grpc::Status CellServiceImpl::GetCellInfo(grpc::ServerContext*, const cell::v1::
 grpc::Status CellServiceImpl::GetCellState(grpc::ServerContext*,
                                            const cell::v1::GetCellStateRequest*,
                                            cell::v1::GetCellStateResponse* response) {
-  return Handle("CellService.GetCellState", [&] {
+  return Handle("CellService.GetCellState", gate_, [&] {
     const CellStatus status = cell_.Status();
     auto* state = response->mutable_state();
     state->set_mode(ToProto(status.mode));
@@ -114,7 +114,7 @@ grpc::Status CellServiceImpl::GetCellState(grpc::ServerContext*,
 grpc::Status CellServiceImpl::BackupDatabase(grpc::ServerContext*,
                                              const cell::v1::BackupDatabaseRequest* request,
                                              cell::v1::BackupDatabaseResponse* response) {
-  return Handle("CellService.BackupDatabase", [&] {
+  return Handle("CellService.BackupDatabase", gate_, [&] {
     *response->mutable_operation() = ToProto(cell_.StartBackup(request->backup_id()));
   });
 }
@@ -122,14 +122,14 @@ grpc::Status CellServiceImpl::BackupDatabase(grpc::ServerContext*,
 grpc::Status CellServiceImpl::GetRobotState(grpc::ServerContext*,
                                             const cell::v1::GetRobotStateRequest*,
                                             cell::v1::GetRobotStateResponse* response) {
-  return Handle("CellService.GetRobotState",
+  return Handle("CellService.GetRobotState", gate_,
                 [&] { *response->mutable_state() = ToProto(cell_.robot().ReadState()); });
 }
 
 grpc::Status CellServiceImpl::StreamRobotState(
     grpc::ServerContext* context, const cell::v1::StreamRobotStateRequest* request,
     grpc::ServerWriter<cell::v1::StreamRobotStateResponse>* writer) {
-  return Handle("CellService.StreamRobotState", [&] {
+  return Handle("CellService.StreamRobotState", gate_, [&] {
     if (request->decimation() < 0 || request->decimation() > 250) {
       throw Error(ErrorCode::kInvalidArgument, "INVALID_DECIMATION",
                   fmt::format("decimation must be 0 to 250, got {}", request->decimation()),
@@ -169,7 +169,7 @@ grpc::Status CellServiceImpl::StreamRobotState(
 
 grpc::Status CellServiceImpl::MoveTo(grpc::ServerContext*, const cell::v1::MoveToRequest* request,
                                      cell::v1::MoveToResponse* response) {
-  return Handle("CellService.MoveTo", [&] {
+  return Handle("CellService.MoveTo", gate_, [&] {
     MoveRequest move;
     switch (request->target_case()) {
       case cell::v1::MoveToRequest::kJoints:
@@ -191,7 +191,7 @@ grpc::Status CellServiceImpl::MoveTo(grpc::ServerContext*, const cell::v1::MoveT
 
 grpc::Status CellServiceImpl::Jog(grpc::ServerContext*, const cell::v1::JogRequest* request,
                                   cell::v1::JogResponse* response) {
-  return Handle("CellService.Jog", [&] {
+  return Handle("CellService.Jog", gate_, [&] {
     constexpr double kDegToRad = M_PI / 180.0;
     JogCommand command;
     if (request->hold_ms() < 0 || request->hold_ms() > 1000) {
@@ -230,7 +230,7 @@ grpc::Status CellServiceImpl::Jog(grpc::ServerContext*, const cell::v1::JogReque
 
 grpc::Status CellServiceImpl::Stop(grpc::ServerContext*, const cell::v1::StopRequest*,
                                    cell::v1::StopResponse* response) {
-  return Handle("CellService.Stop", [&] {
+  return Handle("CellService.Stop", gate_, [&] {
     const StopResult result = cell_.Stop();
     *response->mutable_state() = ToProto(result.state);
     if (!result.cancelled_operation.empty()) {
@@ -242,13 +242,13 @@ grpc::Status CellServiceImpl::Stop(grpc::ServerContext*, const cell::v1::StopReq
 grpc::Status CellServiceImpl::ResetProtectiveStop(grpc::ServerContext*,
                                                   const cell::v1::ResetProtectiveStopRequest*,
                                                   cell::v1::ResetProtectiveStopResponse* response) {
-  return Handle("CellService.ResetProtectiveStop",
+  return Handle("CellService.ResetProtectiveStop", gate_,
                 [&] { *response->mutable_state() = ToProto(cell_.ResetProtectiveStop()); });
 }
 
 grpc::Status CellServiceImpl::SetTool(grpc::ServerContext*, const cell::v1::SetToolRequest* request,
                                       cell::v1::SetToolResponse* response) {
-  return Handle("CellService.SetTool", [&] {
+  return Handle("CellService.SetTool", gate_, [&] {
     const Pose tool =
         FromProto(request->wrist_tool_pose(), "wrist_tool_pose", request->has_wrist_tool_pose());
     *response->mutable_state() = ToProto(cell_.SetTool(tool));
@@ -258,7 +258,7 @@ grpc::Status CellServiceImpl::SetTool(grpc::ServerContext*, const cell::v1::SetT
 grpc::Status OperationsServiceImpl::GetOperation(grpc::ServerContext*,
                                                  const cell::v1::GetOperationRequest* request,
                                                  cell::v1::GetOperationResponse* response) {
-  return Handle("OperationsService.GetOperation", [&] {
+  return Handle("OperationsService.GetOperation", gate_, [&] {
     const auto id = ParseResourceName(request->name(), "operations", "name");
     *response->mutable_operation() = ToProto(cell_.operations().Get(id));
   });
@@ -267,7 +267,7 @@ grpc::Status OperationsServiceImpl::GetOperation(grpc::ServerContext*,
 grpc::Status OperationsServiceImpl::ListOperations(grpc::ServerContext*,
                                                    const cell::v1::ListOperationsRequest* request,
                                                    cell::v1::ListOperationsResponse* response) {
-  return Handle("OperationsService.ListOperations", [&] {
+  return Handle("OperationsService.ListOperations", gate_, [&] {
     if (request->page_size() < 0) {
       throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_SIZE",
                   fmt::format("page_size must not be negative, got {}", request->page_size()),
@@ -303,7 +303,7 @@ grpc::Status OperationsServiceImpl::ListOperations(grpc::ServerContext*,
 grpc::Status OperationsServiceImpl::CancelOperation(grpc::ServerContext*,
                                                     const cell::v1::CancelOperationRequest* request,
                                                     cell::v1::CancelOperationResponse* response) {
-  return Handle("OperationsService.CancelOperation", [&] {
+  return Handle("OperationsService.CancelOperation", gate_, [&] {
     const auto id = ParseResourceName(request->name(), "operations", "name");
     *response->mutable_operation() = ToProto(cell_.operations().Cancel(id));
   });
@@ -312,7 +312,7 @@ grpc::Status OperationsServiceImpl::CancelOperation(grpc::ServerContext*,
 grpc::Status OperationsServiceImpl::WaitOperation(grpc::ServerContext* context,
                                                   const cell::v1::WaitOperationRequest* request,
                                                   cell::v1::WaitOperationResponse* response) {
-  return Handle("OperationsService.WaitOperation", [&] {
+  return Handle("OperationsService.WaitOperation", gate_, [&] {
     const auto id = ParseResourceName(request->name(), "operations", "name");
     const auto deadline = WaitDeadline(*request);
     auto& ops = cell_.operations();
@@ -331,7 +331,7 @@ grpc::Status OperationsServiceImpl::WaitOperation(grpc::ServerContext* context,
 grpc::Status OperationsServiceImpl::WatchOperation(
     grpc::ServerContext* context, const cell::v1::WatchOperationRequest* request,
     grpc::ServerWriter<cell::v1::WatchOperationResponse>* writer) {
-  return Handle("OperationsService.WatchOperation", [&] {
+  return Handle("OperationsService.WatchOperation", gate_, [&] {
     const auto id = ParseResourceName(request->name(), "operations", "name");
     auto& ops = cell_.operations();
     OperationSnapshot op = ops.Get(id);
@@ -370,7 +370,7 @@ cell::v1::SimClock ToProto(const sim::SimClock& clock) {
 grpc::Status SimServiceImpl::GetRobotTruth(grpc::ServerContext*,
                                            const cell::v1::GetRobotTruthRequest*,
                                            cell::v1::GetRobotTruthResponse* response) {
-  return Handle("SimService.GetRobotTruth", [&] {
+  return Handle("SimService.GetRobotTruth", gate_, [&] {
     auto& robot = mock_.robot();
     // Truth and report of one cycle: read both while no cycle passes in between.
     RobotState reported;
@@ -394,7 +394,7 @@ grpc::Status SimServiceImpl::GetRobotTruth(grpc::ServerContext*,
 grpc::Status SimServiceImpl::InjectRobotFault(grpc::ServerContext*,
                                               const cell::v1::InjectRobotFaultRequest* request,
                                               cell::v1::InjectRobotFaultResponse* response) {
-  return Handle("SimService.InjectRobotFault", [&] {
+  return Handle("SimService.InjectRobotFault", gate_, [&] {
     auto& robot = mock_.robot();
     switch (request->fault()) {
       case cell::v1::ROBOT_FAULT_PROTECTIVE_STOP:
@@ -436,14 +436,14 @@ grpc::Status SimServiceImpl::InjectRobotFault(grpc::ServerContext*,
 
 grpc::Status SimServiceImpl::GetSimClock(grpc::ServerContext*, const cell::v1::GetSimClockRequest*,
                                          cell::v1::GetSimClockResponse* response) {
-  return Handle("SimService.GetSimClock",
+  return Handle("SimService.GetSimClock", gate_,
                 [&] { *response->mutable_clock() = ToProto(mock_.clock()); });
 }
 
 grpc::Status SimServiceImpl::SetSimClock(grpc::ServerContext*,
                                          const cell::v1::SetSimClockRequest* request,
                                          cell::v1::SetSimClockResponse* response) {
-  return Handle("SimService.SetSimClock", [&] {
+  return Handle("SimService.SetSimClock", gate_, [&] {
     const double factor = request->real_time_factor();
     if (!request->free_running() && factor != 0.0 && !(factor >= 0.01 && factor <= 1000.0)) {
       throw Error(ErrorCode::kInvalidArgument, "INVALID_FACTOR",
@@ -464,7 +464,7 @@ grpc::Status SimServiceImpl::SetSimClock(grpc::ServerContext*,
 grpc::Status SimServiceImpl::StepSimClock(grpc::ServerContext*,
                                           const cell::v1::StepSimClockRequest* request,
                                           cell::v1::StepSimClockResponse* response) {
-  return Handle("SimService.StepSimClock", [&] {
+  return Handle("SimService.StepSimClock", gate_, [&] {
     if (request->cycles() < 1 || request->cycles() > 1000000) {
       throw Error(ErrorCode::kInvalidArgument, "INVALID_CYCLES",
                   fmt::format("cycles must be 1 to 1000000, got {}", request->cycles()), "cycles");

@@ -7,13 +7,14 @@
 #include "cell/v1/cell_service.grpc.pb.h"
 #include "cell/v1/operation.grpc.pb.h"
 #include "cell/v1/sim_service.grpc.pb.h"
+#include "server/api/status.h"
 #include "server/cell/cell.h"
 
 namespace cellsrv::api {
 
 class CellServiceImpl final : public cell::v1::CellService::Service {
  public:
-  explicit CellServiceImpl(Cell& cell) : cell_(cell) {}
+  CellServiceImpl(Cell& cell, CallGate& gate) : cell_(cell), gate_(gate) {}
 
   grpc::Status GetCellInfo(grpc::ServerContext* context,
                            const cell::v1::GetCellInfoRequest* request,
@@ -44,11 +45,12 @@ class CellServiceImpl final : public cell::v1::CellService::Service {
 
  private:
   Cell& cell_;
+  CallGate& gate_;
 };
 
 class OperationsServiceImpl final : public cell::v1::OperationsService::Service {
  public:
-  explicit OperationsServiceImpl(Cell& cell) : cell_(cell) {}
+  OperationsServiceImpl(Cell& cell, CallGate& gate) : cell_(cell), gate_(gate) {}
 
   grpc::Status GetOperation(grpc::ServerContext* context,
                             const cell::v1::GetOperationRequest* request,
@@ -68,12 +70,13 @@ class OperationsServiceImpl final : public cell::v1::OperationsService::Service 
 
  private:
   Cell& cell_;
+  CallGate& gate_;
 };
 
 /// The mock cell's simulation API; registered only when the cell is the mock cell.
 class SimServiceImpl final : public cell::v1::SimService::Service {
  public:
-  SimServiceImpl(Cell& cell, sim::MockCell& mock) : cell_(cell), mock_(mock) {}
+  SimServiceImpl(sim::MockCell& mock, CallGate& gate) : mock_(mock), gate_(gate) {}
 
   grpc::Status GetRobotTruth(grpc::ServerContext* context,
                              const cell::v1::GetRobotTruthRequest* request,
@@ -92,8 +95,8 @@ class SimServiceImpl final : public cell::v1::SimService::Service {
                             cell::v1::StepSimClockResponse* response) override;
 
  private:
-  Cell& cell_;
   sim::MockCell& mock_;
+  CallGate& gate_;
 };
 
 }  // namespace cellsrv::api

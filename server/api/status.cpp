@@ -106,6 +106,31 @@ grpc::Status CurrentExceptionToStatus(const char* method) {
   }
 }
 
+std::unique_ptr<CallGate::Ticket> CallGate::Admit() {
+  std::lock_guard lock(mutex_);
+  if (closed_) {
+    throw Error(ErrorCode::kUnavailable, "SHUTTING_DOWN",
+                "the server is shutting down and takes no new calls");
+  }
+  ++in_flight_;
+  return std::make_unique<Ticket>(*this);
+}
+
+void CallGate::Leave() {
+  std::lock_guard lock(mutex_);
+  if (--in_flight_ == 0) idle_.notify_all();
+}
+
+void CallGate::Close() {
+  std::lock_guard lock(mutex_);
+  closed_ = true;
+}
+
+bool CallGate::WaitIdle(std::chrono::steady_clock::time_point deadline) {
+  std::unique_lock lock(mutex_);
+  return idle_.wait_until(lock, deadline, [&] { return in_flight_ == 0; });
+}
+
 void ThrowRequired(const std::string& field) {
   throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
               fmt::format("{} is required", field), field);

@@ -3,7 +3,11 @@
 // The one place where exceptions become gRPC statuses. Every handler runs inside Handle(), so
 // no handler repeats try/catch (STYLE.md, after viam-cpp-sdk's make_service_helper).
 
+#include <chrono>
+#include <condition_variable>
 #include <exception>
+#include <memory>
+#include <mutex>
 #include <string>
 #include <utility>
 
@@ -30,10 +34,46 @@ grpc::StatusCode ToGrpcCode(DriverErrorReason reason);
 /// errors with the method name.
 grpc::Status CurrentExceptionToStatus(const char* method);
 
-/// Runs `fn` (returning void) and turns any exception into a status.
+/// Admits calls while the server serves and counts those in flight, so that shutdown can
+/// refuse new calls and wait for the running ones itself (gRPC's own Shutdown deadline also
+/// waits for clients to close their connections, which they need not do).
+/// Thread-safe.
+class CallGate {
+ public:
+  /// Counts one call in flight for its lifetime.
+  class Ticket {
+   public:
+    explicit Ticket(CallGate& gate) : gate_(gate) {}
+    ~Ticket() { gate_.Leave(); }
+    Ticket(const Ticket&) = delete;
+    Ticket& operator=(const Ticket&) = delete;
+
+   private:
+    CallGate& gate_;
+  };
+
+  /// Admits a call; throws Error kUnavailable (SHUTTING_DOWN) once Close() was called.
+  [[nodiscard]] std::unique_ptr<Ticket> Admit();
+  /// Refuses every call from now on.
+  void Close();
+  /// Waits until no admitted call is in flight or the deadline passes; true if none is.
+  bool WaitIdle(std::chrono::steady_clock::time_point deadline);
+
+ private:
+  void Leave();
+
+  std::mutex mutex_;
+  std::condition_variable idle_;
+  int in_flight_ = 0;
+  bool closed_ = false;
+};
+
+/// Admits the call through `gate`, runs `fn` (returning void) and turns any exception into a
+/// status.
 template <typename F>
-grpc::Status Handle(const char* method, F&& fn) {
+grpc::Status Handle(const char* method, CallGate& gate, F&& fn) {
   try {
+    const auto ticket = gate.Admit();
     std::forward<F>(fn)();
     return grpc::Status::OK;
   } catch (...) {
