@@ -3,14 +3,26 @@
 //   cellctl [--address host:port] [--json] [--timeout-s N] <command>
 //   commands: info | state | health | backup [--id ID] |
 //             ops list [--filter F] [--page-size N] | ops get NAME | ops wait NAME [--for-s N] |
-//             ops watch NAME | ops cancel NAME
+//             ops watch NAME | ops cancel NAME |
+//             robot state | robot stream [--count N] [--decimation D] |
+//             robot move (--joints-deg J1,..,J6 | --pose X,Y,Z,QW,QX,QY,QZ) [--linear]
+//                        [--speed-mm-per-s V] [--speed-fraction F] [--no-wait] |
+//             robot jog --frame base|tool|joint --axis x|y|z|rx|ry|rz|j1..j6 --speed V
+//                       [--hold-ms N] |
+//             robot stop | robot reset | robot tool --pose X,Y,Z,QW,QX,QY,QZ |
+//             sim truth | sim fault KIND [--latency-ms N --window-ms N] |
+//             sim clock [--factor F | --pause | --free-running] | sim step --cycles N
 //
 // Exit status: 0 on success, 1 when the server answered with an error (printed to stderr with its
 // code, reason and field), 2 on bad usage, 3 when the server cannot be reached.
 
 #include <chrono>
+#include <iomanip>
 #include <iostream>
+#include <map>
+#include <sstream>
 #include <string>
+#include <vector>
 
 #include <google/protobuf/util/json_util.h>
 #include <google/protobuf/util/time_util.h>
@@ -19,6 +31,7 @@
 
 #include "cell/v1/cell_service.grpc.pb.h"
 #include "cell/v1/operation.grpc.pb.h"
+#include "cell/v1/sim_service.grpc.pb.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -100,6 +113,60 @@ void PrintOperation(const cell::v1::Operation& op) {
   std::cout << "  created " << Time(m.create_time()) << ", ended " << Time(m.end_time()) << "\n";
 }
 
+// Parses "a,b,c" into exactly `n` numbers; false if malformed.
+bool ParseNumbers(const std::string& text, std::size_t n, std::vector<double>& out) {
+  out.clear();
+  std::stringstream stream(text);
+  std::string item;
+  while (std::getline(stream, item, ',')) {
+    try {
+      std::size_t used = 0;
+      out.push_back(std::stod(item, &used));
+      if (used != item.size()) return false;
+    } catch (const std::exception&) {
+      return false;
+    }
+  }
+  return out.size() == n;
+}
+
+void SetPose(const std::vector<double>& v, cell::v1::Pose* pose) {
+  pose->mutable_position()->set_x_mm(v[0]);
+  pose->mutable_position()->set_y_mm(v[1]);
+  pose->mutable_position()->set_z_mm(v[2]);
+  pose->mutable_orientation()->set_w(v[3]);
+  pose->mutable_orientation()->set_x(v[4]);
+  pose->mutable_orientation()->set_y(v[5]);
+  pose->mutable_orientation()->set_z(v[6]);
+}
+
+std::string PoseText(const cell::v1::Pose& p) {
+  std::ostringstream out;
+  out << std::fixed << std::setprecision(3) << "[" << p.position().x_mm() << ", "
+      << p.position().y_mm() << ", " << p.position().z_mm() << "] mm  q=(" << std::setprecision(6)
+      << p.orientation().w() << ", " << p.orientation().x() << ", " << p.orientation().y() << ", "
+      << p.orientation().z() << ")";
+  return out.str();
+}
+
+void PrintRobotState(const cell::v1::RobotState& s) {
+  std::cout << "sequence   " << s.sequence()
+            << "  (t = " << TimeUtil::DurationToMilliseconds(s.cell_time()) / 1000.0 << " s)\n"
+            << "mode       " << cell::v1::RobotMode_Name(s.mode()) << "  motion " << s.motion_id()
+            << " " << cell::v1::MotionStatus_Name(s.motion_status()) << "\n"
+            << "joints     ";
+  for (double q : s.joint_positions_deg())
+    std::cout << std::fixed << std::setprecision(3) << q << " ";
+  std::cout << "deg\n"
+            << "flange     " << PoseText(s.base_wrist_pose()) << "\n"
+            << "tool       " << PoseText(s.base_tool_pose()) << "\n"
+            << "tcp speed  " << s.tcp_speed_mm_per_s() << " mm/s\n"
+            << "faults     protective_stop=" << s.faults().protective_stop()
+            << " emergency_stop=" << s.faults().emergency_stop()
+            << " link_lost=" << s.faults().link_lost() << "\n";
+  std::cout.unsetf(std::ios::floatfield);
+}
+
 class Client {
  public:
   explicit Client(const Options& options)
@@ -107,7 +174,8 @@ class Client {
         channel_(grpc::CreateChannel(options.address, grpc::InsecureChannelCredentials())),
         cell_(cell::v1::CellService::NewStub(channel_)),
         ops_(cell::v1::OperationsService::NewStub(channel_)),
-        health_(grpc::health::v1::Health::NewStub(channel_)) {}
+        health_(grpc::health::v1::Health::NewStub(channel_)),
+        sim_(cell::v1::SimService::NewStub(channel_)) {}
 
   void Deadline(grpc::ClientContext& context, double extra_s = 0.0) const {
     context.set_deadline(
@@ -266,6 +334,124 @@ class Client {
     return Show(response.operation());
   }
 
+  // Unary call with the deadline, printing the response as JSON or via `print`.
+  template <typename Stub, typename Request, typename Response, typename Print>
+  int Call(Stub& stub,
+           grpc::Status (Stub::*method)(grpc::ClientContext*, const Request&, Response*),
+           const Request& request, Print print) {
+    grpc::ClientContext context;
+    Deadline(context);
+    Response response;
+    const auto status = (stub.*method)(&context, request, &response);
+    if (!status.ok()) return Fail(status);
+    if (options_.json) {
+      PrintJson(response);
+    } else {
+      print(response);
+    }
+    return 0;
+  }
+
+  int RobotState() {
+    return Call(*cell_, &cell::v1::CellService::Stub::GetRobotState,
+                cell::v1::GetRobotStateRequest(),
+                [](const cell::v1::GetRobotStateResponse& r) { PrintRobotState(r.state()); });
+  }
+
+  int RobotStream(std::int64_t count, int decimation) {
+    grpc::ClientContext context;
+    cell::v1::StreamRobotStateRequest request;
+    request.set_max_messages(count);
+    request.set_decimation(decimation);
+    auto reader = cell_->StreamRobotState(&context, request);
+    cell::v1::StreamRobotStateResponse message;
+    while (reader->Read(&message)) {
+      std::string line;
+      (void)google::protobuf::util::MessageToJsonString(message, &line);
+      std::cout << line << "\n" << std::flush;
+    }
+    const auto status = reader->Finish();
+    return status.ok() ? 0 : Fail(status);
+  }
+
+  int RobotMove(const cell::v1::MoveToRequest& request, bool wait) {
+    grpc::ClientContext context;
+    Deadline(context);
+    cell::v1::MoveToResponse response;
+    const auto status = cell_->MoveTo(&context, request, &response);
+    if (!status.ok()) return Fail(status);
+    if (!wait) return Show(response.operation());
+    return Wait(response.operation().name(), 600.0);
+  }
+
+  int RobotJog(const cell::v1::JogRequest& request) {
+    return Call(*cell_, &cell::v1::CellService::Stub::Jog, request,
+                [](const cell::v1::JogResponse& r) { PrintRobotState(r.state()); });
+  }
+
+  int RobotStop() {
+    return Call(*cell_, &cell::v1::CellService::Stub::Stop, cell::v1::StopRequest(),
+                [](const cell::v1::StopResponse& r) {
+                  if (!r.cancelled_operation().empty()) {
+                    std::cout << "cancelled " << r.cancelled_operation() << "\n";
+                  }
+                  PrintRobotState(r.state());
+                });
+  }
+
+  int RobotReset() {
+    return Call(*cell_, &cell::v1::CellService::Stub::ResetProtectiveStop,
+                cell::v1::ResetProtectiveStopRequest(),
+                [](const cell::v1::ResetProtectiveStopResponse& r) { PrintRobotState(r.state()); });
+  }
+
+  int RobotTool(const cell::v1::SetToolRequest& request) {
+    return Call(*cell_, &cell::v1::CellService::Stub::SetTool, request,
+                [](const cell::v1::SetToolResponse& r) { PrintRobotState(r.state()); });
+  }
+
+  int SimTruth() {
+    return Call(*sim_, &cell::v1::SimService::Stub::GetRobotTruth, cell::v1::GetRobotTruthRequest(),
+                [](const cell::v1::GetRobotTruthResponse& r) {
+                  std::cout << "true flange      " << PoseText(r.true_base_wrist_pose()) << "\n"
+                            << "reported flange  " << PoseText(r.reported_state().base_wrist_pose())
+                            << "\n"
+                            << "true tool tip    " << PoseText(r.true_base_tool_pose()) << "\n"
+                            << "flange error     " << r.flange_position_error_mm() << " mm\n";
+                });
+  }
+
+  int SimFault(const cell::v1::InjectRobotFaultRequest& request) {
+    return Call(*sim_, &cell::v1::SimService::Stub::InjectRobotFault, request,
+                [](const cell::v1::InjectRobotFaultResponse& r) { PrintRobotState(r.state()); });
+  }
+
+  static void PrintClock(const cell::v1::SimClock& c) {
+    std::cout << "time " << TimeUtil::DurationToMilliseconds(c.cell_time()) / 1000.0 << " s, "
+              << c.cycles() << " cycles, "
+              << (c.free_running() ? std::string("free-running")
+                  : c.real_time_factor() == 0.0
+                      ? std::string("paused")
+                      : std::to_string(c.real_time_factor()) + " x real time")
+              << "\n";
+  }
+
+  int SimClock(bool set, const cell::v1::SetSimClockRequest& request) {
+    if (!set) {
+      return Call(*sim_, &cell::v1::SimService::Stub::GetSimClock, cell::v1::GetSimClockRequest(),
+                  [](const cell::v1::GetSimClockResponse& r) { PrintClock(r.clock()); });
+    }
+    return Call(*sim_, &cell::v1::SimService::Stub::SetSimClock, request,
+                [](const cell::v1::SetSimClockResponse& r) { PrintClock(r.clock()); });
+  }
+
+  int SimStep(std::int64_t cycles) {
+    cell::v1::StepSimClockRequest request;
+    request.set_cycles(cycles);
+    return Call(*sim_, &cell::v1::SimService::Stub::StepSimClock, request,
+                [](const cell::v1::StepSimClockResponse& r) { PrintClock(r.clock()); });
+  }
+
  private:
   int Show(const cell::v1::Operation& op) {
     if (options_.json) {
@@ -281,6 +467,7 @@ class Client {
   std::unique_ptr<cell::v1::CellService::Stub> cell_;
   std::unique_ptr<cell::v1::OperationsService::Stub> ops_;
   std::unique_ptr<grpc::health::v1::Health::Stub> health_;
+  std::unique_ptr<cell::v1::SimService::Stub> sim_;
 };
 
 }  // namespace
@@ -321,11 +508,81 @@ int main(int argc, char** argv) {
     sub->add_option("name", name, "operations/{operation}")->required();
   }
 
+  auto* robot = cli.add_subcommand("robot", "the robot: state, motion, jog, stop, tool");
+  robot->require_subcommand(1);
+  auto* robot_state = robot->add_subcommand("state", "the latest controller cycle");
+  auto* robot_stream = robot->add_subcommand("stream", "stream states as JSON lines");
+  std::int64_t count = 0;
+  int decimation = 1;
+  robot_stream->add_option("--count", count, "stop after N messages (0: until interrupted)");
+  robot_stream->add_option("--decimation", decimation, "every n-th cycle")
+      ->check(CLI::Range(1, 250));
+  auto* robot_move = robot->add_subcommand("move", "move to joints or a tool pose (waits)");
+  std::string joints_deg, pose_text;
+  bool linear = false, no_wait = false;
+  double speed_mm_per_s = 0.0, speed_fraction = 0.0;
+  auto* joints_opt = robot_move->add_option("--joints-deg", joints_deg, "J1,..,J6 in degrees");
+  auto* pose_opt =
+      robot_move->add_option("--pose", pose_text, "X,Y,Z (mm),QW,QX,QY,QZ: T_base_tool");
+  joints_opt->excludes(pose_opt);
+  robot_move->add_flag("--linear", linear, "straight line of the tool (needs --pose)");
+  robot_move->add_option("--speed-mm-per-s", speed_mm_per_s, "linear speed (default 50)");
+  robot_move->add_option("--speed-fraction", speed_fraction, "joint speed fraction (default 0.25)");
+  robot_move->add_flag("--no-wait", no_wait, "return the operation at once");
+  auto* robot_jog = robot->add_subcommand("jog", "hold-to-run jog along one axis");
+  std::string frame = "base", axis;
+  double speed = 0.0;
+  int hold_ms = 0;
+  robot_jog->add_option("--frame", frame, "base, tool or joint")
+      ->check(CLI::IsMember({"base", "tool", "joint"}));
+  robot_jog->add_option("--axis", axis, "x, y, z (mm/s), rx, ry, rz (deg/s) or j1..j6 (deg/s)")
+      ->required()
+      ->check(CLI::IsMember({"x", "y", "z", "rx", "ry", "rz", "j1", "j2", "j3", "j4", "j5", "j6"}));
+  robot_jog->add_option("--speed", speed, "signed speed along the axis")->required();
+  robot_jog->add_option("--hold-ms", hold_ms, "how long the jog holds (default 200)")
+      ->check(CLI::Range(1, 1000));
+  auto* robot_stop = robot->add_subcommand("stop", "controlled stop; cancels the motion");
+  auto* robot_reset = robot->add_subcommand("reset", "reset a protective stop");
+  auto* robot_tool = robot->add_subcommand("tool", "select the tool transform T_wrist_tool");
+  std::string tool_text;
+  robot_tool->add_option("--pose", tool_text, "X,Y,Z (mm),QW,QX,QY,QZ")->required();
+
+  auto* simc = cli.add_subcommand("sim", "the mock cell's simulation API");
+  simc->require_subcommand(1);
+  auto* sim_truth = simc->add_subcommand("truth", "true flange and tool pose vs the report");
+  auto* sim_fault = simc->add_subcommand("fault", "inject a fault");
+  std::string fault;
+  int latency_ms = 0, window_ms = 0;
+  sim_fault
+      ->add_option("kind", fault,
+                   "protective-stop, estop-press, estop-release, link-loss, link-restore, "
+                   "latency-spike")
+      ->required()
+      ->check(CLI::IsMember({"protective-stop", "estop-press", "estop-release", "link-loss",
+                             "link-restore", "latency-spike"}));
+  sim_fault->add_option("--latency-ms", latency_ms, "latency-spike: latency");
+  sim_fault->add_option("--window-ms", window_ms, "latency-spike: how long");
+  auto* sim_clock = simc->add_subcommand("clock", "show or set the simulated clock");
+  double factor = -1.0;
+  bool pause = false, free_running = false;
+  auto* factor_opt = sim_clock->add_option("--factor", factor, "simulated s per wall s");
+  auto* pause_opt = sim_clock->add_flag("--pause", pause, "pause (then use sim step)");
+  auto* free_opt = sim_clock->add_flag("--free-running", free_running, "as fast as possible");
+  factor_opt->excludes(pause_opt)->excludes(free_opt);
+  pause_opt->excludes(free_opt);
+  auto* sim_step = simc->add_subcommand("step", "advance a paused clock");
+  std::int64_t cycles = 0;
+  sim_step->add_option("--cycles", cycles, "4 ms controller cycles")->required();
+
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return cli.exit(e) == 0 ? 0 : 2;
   }
+  auto usage = [](const std::string& message) {
+    std::cerr << "cellctl: " << message << "\n";
+    return 2;
+  };
 
   Client client(options);
   if (*info) return client.Info();
@@ -337,5 +594,81 @@ int main(int argc, char** argv) {
   if (*wait) return client.Wait(name, for_s);
   if (*watch) return client.Watch(name);
   if (*cancel) return client.Cancel(name);
+  if (*robot_state) return client.RobotState();
+  if (*robot_stream) return client.RobotStream(count, decimation);
+  if (*robot_move) {
+    cell::v1::MoveToRequest request;
+    std::vector<double> v;
+    if (*joints_opt) {
+      if (!ParseNumbers(joints_deg, 6, v)) return usage("--joints-deg needs 6 numbers: J1,..,J6");
+      for (double q : v) request.mutable_joints()->add_positions_deg(q);
+    } else if (*pose_opt) {
+      if (!ParseNumbers(pose_text, 7, v)) return usage("--pose needs 7 numbers: X,Y,Z,QW,QX,QY,QZ");
+      SetPose(v, request.mutable_base_tool_pose());
+    } else {
+      return usage("robot move needs --joints-deg or --pose");
+    }
+    request.set_kind(linear ? cell::v1::MOTION_KIND_LINEAR : cell::v1::MOTION_KIND_JOINT);
+    request.set_speed_mm_per_s(speed_mm_per_s);
+    request.set_speed_fraction(speed_fraction);
+    return client.RobotMove(request, !no_wait);
+  }
+  if (*robot_jog) {
+    cell::v1::JogRequest request;
+    request.set_hold_ms(hold_ms);
+    const bool joint_axis = axis[0] == 'j';
+    if ((frame == "joint") != joint_axis) {
+      return usage("--frame joint goes with --axis j1..j6, base and tool with x..rz");
+    }
+    if (joint_axis) {
+      request.set_frame(cell::v1::JOG_FRAME_JOINT);
+      for (int i = 1; i <= 6; ++i) {
+        request.add_joint_speeds_deg_per_s(axis == "j" + std::to_string(i) ? speed : 0.0);
+      }
+    } else {
+      request.set_frame(frame == "base" ? cell::v1::JOG_FRAME_BASE : cell::v1::JOG_FRAME_TOOL);
+      auto* lin = request.mutable_linear_velocity();
+      auto* ang = request.mutable_angular_velocity();
+      if (axis == "x") lin->set_x_mm_per_s(speed);
+      if (axis == "y") lin->set_y_mm_per_s(speed);
+      if (axis == "z") lin->set_z_mm_per_s(speed);
+      if (axis == "rx") ang->set_x_deg_per_s(speed);
+      if (axis == "ry") ang->set_y_deg_per_s(speed);
+      if (axis == "rz") ang->set_z_deg_per_s(speed);
+    }
+    return client.RobotJog(request);
+  }
+  if (*robot_stop) return client.RobotStop();
+  if (*robot_reset) return client.RobotReset();
+  if (*robot_tool) {
+    std::vector<double> v;
+    if (!ParseNumbers(tool_text, 7, v)) return usage("--pose needs 7 numbers: X,Y,Z,QW,QX,QY,QZ");
+    cell::v1::SetToolRequest request;
+    SetPose(v, request.mutable_wrist_tool_pose());
+    return client.RobotTool(request);
+  }
+  if (*sim_truth) return client.SimTruth();
+  if (*sim_fault) {
+    static const std::map<std::string, cell::v1::RobotFault> kFaults = {
+        {"protective-stop", cell::v1::ROBOT_FAULT_PROTECTIVE_STOP},
+        {"estop-press", cell::v1::ROBOT_FAULT_EMERGENCY_STOP_PRESS},
+        {"estop-release", cell::v1::ROBOT_FAULT_EMERGENCY_STOP_RELEASE},
+        {"link-loss", cell::v1::ROBOT_FAULT_LINK_LOSS},
+        {"link-restore", cell::v1::ROBOT_FAULT_LINK_RESTORE},
+        {"latency-spike", cell::v1::ROBOT_FAULT_LATENCY_SPIKE}};
+    cell::v1::InjectRobotFaultRequest request;
+    request.set_fault(kFaults.at(fault));
+    request.set_latency_ms(latency_ms);
+    request.set_window_ms(window_ms);
+    return client.SimFault(request);
+  }
+  if (*sim_clock) {
+    cell::v1::SetSimClockRequest request;
+    const bool set = *factor_opt || pause || free_running;
+    request.set_free_running(free_running);
+    request.set_real_time_factor(pause ? 0.0 : std::max(factor, 0.0));
+    return client.SimClock(set, request);
+  }
+  if (*sim_step) return client.SimStep(cycles);
   return 2;
 }

@@ -10,7 +10,9 @@ work=$(mktemp -d)
 trap 'kill "$pid" 2>/dev/null || true; rm -rf "$work"' EXIT
 
 echo "== starting cell-server (data in $work/var)"
-"$server" --listen 127.0.0.1:0 --data-dir "$work/var" --ready-file "$work/address" &
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+"$server" --listen 127.0.0.1:0 --data-dir "$work/var" --ready-file "$work/address" \
+  --mock-cell-config "$here/deploy/mock-cell.toml" &
 pid=$!
 for _ in $(seq 1 100); do
   [ -s "$work/address" ] && break
@@ -32,6 +34,22 @@ op=$("$cellctl" --json backup --id demo-backup | sed -n 's/^ *"name": "\(operati
 "$cellctl" ops wait "$op" --for-s 30
 echo "== cellctl ops list"
 "$cellctl" ops list
+
+echo "== cellctl robot state (what the controller reports: nominal kinematics)"
+"$cellctl" robot state
+echo "== cellctl robot move: a joint move, then a 40 mm straight line of the tool"
+"$cellctl" robot move --joints-deg 0,20,100,0,60,0 --speed-fraction 0.5
+pose=$("$cellctl" --json robot state | /usr/bin/python3 -c '
+import json, sys
+p = json.load(sys.stdin)["state"]["baseToolPose"]
+x, o = p["position"], p["orientation"]
+print(",".join(str(v) for v in (x.get("xMm", 0), x.get("yMm", 0) - 40, x.get("zMm", 0),
+                                 o.get("w", 0), o.get("x", 0), o.get("y", 0), o.get("z", 0))))')
+"$cellctl" robot move --pose "$pose" --linear --speed-mm-per-s 100
+echo "== cellctl robot move to an unreachable pose: refused before any motion"
+"$cellctl" robot move --pose 2000,0,0,1,0,0,0 || echo "(refused, exit $?)"
+echo "== cellctl sim truth (mock cell only: where the arm really is)"
+"$cellctl" sim truth
 
 echo "== stopping cell-server (SIGTERM)"
 kill -TERM "$pid"
