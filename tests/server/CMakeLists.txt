@@ -3,3 +3,5 @@ cell_add_test(test_server_api SOURCES test_server_api.cpp LIBS cellsrv_api cells
 cell_add_test(test_server_config SOURCES test_server_config.cpp LIBS cellsrv_app_config)
 cell_add_test(test_server_robot SOURCES test_server_robot.cpp LIBS cellsrv_api cellsrv_storage
   PROPERTIES TIMEOUT 180)
+target_compile_definitions(test_server_config PRIVATE
+  CELL_EXAMPLE_SERVER_TOML="${PROJECT_SOURCE_DIR}/deploy/cell-server.toml")

@@ -89,3 +89,19 @@ TEST(ServerConfig, BadFlagValueIsRefused) {
 
 }  // namespace
 }  // namespace cellsrv::app
+
+namespace cellsrv::app {
+namespace {
+
+// The example installed into /etc must stay loadable as the code changes.
+TEST(ServerConfig, TheShippedExampleLoads) {
+  ServerConfig config;
+  LoadConfigFile(CELL_EXAMPLE_SERVER_TOML, config);
+  EXPECT_EQ(config.listen_address, "127.0.0.1:50051");
+  EXPECT_EQ(config.data_dir, "/var/lib/cell-server");
+  EXPECT_EQ(config.cell_kind, "mock");
+  EXPECT_EQ(config.shutdown_drain_ms, 5000);
+}
+
+}  // namespace
+}  // namespace cellsrv::app
