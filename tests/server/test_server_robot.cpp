@@ -339,6 +339,8 @@ TEST_F(RobotApiTest, SetToolMovesTheReportedToolPose) {
   request.mutable_wrist_tool_pose()->mutable_orientation()->set_w(1.0);
   v1::SetToolResponse response;
   ASSERT_TRUE(cell_stub_->SetTool(&context, request, &response).ok());
+  // The controller reports the new tool from its next cycle on.
+  LetCyclesPass(2);
   const auto s = State();
   EXPECT_NEAR(Distance(s.base_wrist_pose(), s.base_tool_pose()), 100.0, 1e-9);
 
