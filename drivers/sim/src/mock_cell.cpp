@@ -1,10 +1,19 @@
 #include "cellsrv/drivers/sim/mock_cell.h"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <fstream>
+#include <limits>
+#include <mutex>
 #include <set>
 #include <sstream>
+#include <stdexcept>
 #include <string>
+#include <utility>
+
+#include "cellsrv/drivers/sim/rng.h"
+#include "cellsrv/drivers/sim/scene/mesh.h"
 
 #include <fmt/format.h>
 #include <toml++/toml.h>
@@ -46,6 +55,39 @@ class TableReader {
     out = static_cast<std::uint64_t>(*value);
   }
 
+  void OptionalUint(std::string_view key, std::optional<std::uint64_t>& out) {
+    std::uint64_t value = 0;
+    if (Get(key) == nullptr) return;
+    Uint(key, value);
+    out = value;
+  }
+
+  void Int(std::string_view key, int& out, int min, int max) {
+    const toml::node* node = Get(key);
+    if (node == nullptr) return;
+    const std::optional<std::int64_t> value = node->value<std::int64_t>();
+    if (!value || *value < min || *value > max) {
+      Fail(fmt::format("{}: must be an integer in [{}, {}]", Join(key), min, max));
+    }
+    out = static_cast<int>(*value);
+  }
+
+  void Bool(std::string_view key, bool& out) {
+    const toml::node* node = Get(key);
+    if (node == nullptr) return;
+    if (!node->is_boolean()) Fail(fmt::format("{}: must be true or false", Join(key)));
+    out = node->as_boolean()->get();
+  }
+
+  // A duration given as a number of `unit_s` seconds.
+  void Duration(std::string_view key, CellDuration& out, double unit_s) {
+    double value = ToSeconds(out) / unit_s;
+    if (Get(key) == nullptr) return;
+    Double(key, value);
+    if (!(value >= 0.0)) Fail(fmt::format("{}: must be >= 0", Join(key)));
+    out = SecondsToDuration(value * unit_s);
+  }
+
   void String(std::string_view key, std::string& out) {
     const toml::node* node = Get(key);
     if (node == nullptr) return;
@@ -54,10 +96,11 @@ class TableReader {
     out = *value;
   }
 
+  // Returns whether the key was present.
   template <int N>
-  void Vector(std::string_view key, Eigen::Matrix<double, N, 1>& out, double scale = 1.0) {
+  bool Vector(std::string_view key, Eigen::Matrix<double, N, 1>& out, double scale = 1.0) {
     const toml::node* node = Get(key);
-    if (node == nullptr) return;
+    if (node == nullptr) return false;
     const toml::array* array = node->as_array();
     if (array == nullptr || static_cast<int>(array->size()) != N) {
       Fail(fmt::format("{}: must be an array of {} numbers", Join(key), N));
@@ -69,7 +112,10 @@ class TableReader {
       }
       out[i] = *value * scale;
     }
+    return true;
   }
+
+  const std::string& path() const { return path_; }
 
   // Rejects keys this reader did not ask for.
   void Finish() const {
@@ -106,17 +152,44 @@ Pose PoseFromPositionRpy(const Eigen::Vector3d& position_mm, const Eigen::Vector
   return pose;
 }
 
-void ReadRobot(TableReader robot, SimRobotSettings& s) {
+// `position_mm` and `rpy_deg` of a table; either keeps the current value when missing.
+void ReadPose(TableReader& table, Pose& pose) {
+  table.Vector<3>("position_mm", pose.position_mm);
+  Eigen::Vector3d rpy = Eigen::Vector3d::Zero();
+  if (table.Vector<3>("rpy_deg", rpy, kDeg)) {
+    pose.orientation = PoseFromPositionRpy(Eigen::Vector3d::Zero(), rpy).orientation;
+  }
+}
+void ReadPose(TableReader& table, Eigen::Isometry3d& T) {
+  Pose pose = Pose::FromIsometry(T);
+  ReadPose(table, pose);
+  T = pose.ToIsometry();
+}
+
+void ReadRobot(TableReader robot, MockCellConfig& config) {
+  SimRobotSettings& s = config.robot;
   robot.String("id", s.id);
   robot.Vector<kNumJoints>("initial_joints_deg", s.initial_joints, kDeg);
   {
+    TableReader base = robot.Sub("base");
+    ReadPose(base, config.T_world_base);
+    base.Finish();
+  }
+  {
     TableReader tool = robot.Sub("physical_tool");
-    Eigen::Vector3d position = s.physical_T_wrist_tool.position_mm;
-    Eigen::Vector3d rpy = Eigen::Vector3d::Zero();
-    tool.Vector<3>("position_mm", position);
-    tool.Vector<3>("rpy_deg", rpy, kDeg);
-    s.physical_T_wrist_tool = PoseFromPositionRpy(position, rpy);
+    ReadPose(tool, s.physical_T_wrist_tool);
+    tool.Double("shaft_radius_mm", config.tool.shaft_radius_mm);
+    tool.Double("shaft_length_mm", config.tool.shaft_length_mm);
+    tool.Double("cone_length_mm", config.tool.cone_length_mm);
+    tool.Double("reflectance", config.tool.reflectance);
     tool.Finish();
+    const ToolGeometry& g = config.tool;
+    if (!(g.shaft_radius_mm > 0.0 && g.shaft_length_mm > 0.0 && g.cone_length_mm > 0.0)) {
+      Fail("robot.physical_tool: shaft_radius_mm, shaft_length_mm and cone_length_mm must be > 0");
+    }
+    if (!(g.reflectance >= 0.0 && g.reflectance <= 1.0)) {
+      Fail("robot.physical_tool.reflectance: must be in [0, 1]");
+    }
   }
   {
     TableReader k = robot.Sub("kinematic_errors");
@@ -173,6 +246,201 @@ void ReadRobot(TableReader robot, SimRobotSettings& s) {
   robot.Finish();
 }
 
+void ReadScene(TableReader scene, MockSceneConfig& s) {
+  {
+    TableReader t = scene.Sub("table");
+    t.Double("height_mm", s.table.height_mm);
+    t.Vector<2>("center_xy_mm", s.table.center_xy_mm);
+    t.Vector<2>("size_mm", s.table.size_mm);
+    t.Double("reflectance", s.table.material.reflectance);
+    t.Finish();
+  }
+  {
+    TableReader b = scene.Sub("ball");
+    b.Vector<3>("center_mm", s.ball_center_mm);
+    b.Double("diameter_mm", s.ball_diameter_mm);
+    b.Double("reflectance", s.ball_reflectance);
+    b.Finish();
+    if (!(s.ball_diameter_mm > 0.0)) Fail("scene.ball.diameter_mm: must be > 0");
+  }
+  {
+    TableReader p = scene.Sub("part");
+    std::string mesh = s.part_mesh.string();
+    p.String("mesh", mesh);
+    s.part_mesh = mesh;
+    p.Double("sharp_edge_threshold_deg", s.sharp_edge_threshold_rad, kDeg);
+    p.Double("reflectance", s.part_reflectance);
+    std::string placement = s.placement.random ? "random" : "fixed";
+    p.String("placement", placement);
+    if (placement != "fixed" && placement != "random") {
+      Fail(fmt::format("scene.part.placement: must be \"fixed\" or \"random\", got \"{}\"",
+                       placement));
+    }
+    s.placement.random = placement == "random";
+    ReadPose(p, s.placement.T_world_part);
+    p.Vector<2>("random_center_xy_mm", s.placement.random_settings.center_xy_mm);
+    p.Vector<2>("random_half_extent_mm", s.placement.random_settings.half_extent_mm);
+    p.Double("random_max_tilt_deg", s.placement.random_settings.max_tilt_rad, kDeg);
+    p.OptionalUint("placement_seed", s.placement.seed);
+    {
+      TableReader g = p.Sub("procedural");
+      FilletedBlockSettings& f = s.procedural;
+      g.Double("length_mm", f.length_mm);
+      g.Double("height_mm", f.height_mm);
+      g.Double("height_rise_mm", f.height_rise_mm);
+      g.Double("width_mm", f.width_mm);
+      g.Double("fillet_radius_mm", f.fillet_radius_mm);
+      g.Double("bend_angle_deg", f.bend_angle_rad, kDeg);
+      g.Double("bend_width_mm", f.bend_width_mm);
+      g.Double("station_spacing_mm", f.station_spacing_mm);
+      g.Int("fillet_segments", f.fillet_segments, 2, 1024);
+      g.Int("face_subdivisions", f.face_subdivisions, 1, 1024);
+      g.Double("feature_spacing_mm", f.feature_spacing_mm);
+      g.Finish();
+    }
+    p.Finish();
+    if (!(s.part_reflectance >= 0.0 && s.part_reflectance <= 1.0)) {
+      Fail("scene.part.reflectance: must be in [0, 1]");
+    }
+    const double max_tilt = s.placement.random_settings.max_tilt_rad;
+    if (!(max_tilt >= 0.0 && max_tilt < 5.0 * kDeg)) {
+      Fail("scene.part.random_max_tilt_deg: must be in [0, 5)");
+    }
+    if (!(s.placement.random_settings.half_extent_mm.array() >= 0.0).all()) {
+      Fail("scene.part.random_half_extent_mm: must be >= 0");
+    }
+  }
+  scene.Finish();
+}
+
+void ReadScanner(TableReader t, MockScannerConfig& s) {
+  LaserScannerSettings& m = s.settings.model;
+  t.String("id", s.id);
+  t.Int("points_per_profile", m.points_per_profile, 2, 4096);
+  t.Double("z_min_mm", m.z_min_mm);
+  t.Double("z_max_mm", m.z_max_mm);
+  t.Double("field_width_mm", m.field_width_mm);
+  t.Vector<3>("camera_position_mm", m.camera_position_mm);
+  t.Double("noise_sigma_mm", m.noise_sigma_mm);
+  t.Double("spike_fraction", m.spike_fraction);
+  t.Double("spike_min_mm", m.spike_min_mm);
+  t.Double("spike_max_mm", m.spike_max_mm);
+  t.Double("grazing_limit_deg", m.grazing_limit_rad, kDeg);
+  t.Double("grazing_band_deg", m.grazing_band_rad, kDeg);
+  t.Double("min_signal", m.min_signal);
+  t.Double("max_rate_hz", s.settings.max_rate_hz);
+  t.Duration("exposure_us", s.settings.exposure, 1e-6);
+  std::uint64_t capacity = s.settings.buffer_capacity;
+  t.Uint("buffer_capacity", capacity);
+  s.settings.buffer_capacity = static_cast<std::size_t>(capacity);
+  t.OptionalUint("seed", s.seed);
+  {
+    TableReader mount = t.Sub("mounting");
+    ReadPose(mount, s.nominal_T_wrist_laser);
+    mount.Double("rotation_error_deg", s.mounting_error.rotation_error_rad, kDeg);
+    mount.Double("translation_error_mm", s.mounting_error.translation_error_mm);
+    mount.OptionalUint("seed", s.mounting_seed);
+    mount.Finish();
+  }
+  t.Finish();
+  try {
+    m.Validate();
+  } catch (const std::invalid_argument& e) {
+    Fail(fmt::format("scanner: {}", e.what()));
+  }
+  if (!(s.settings.max_rate_hz >= 2000.0)) Fail("scanner.max_rate_hz: must be >= 2000");
+  if (s.settings.buffer_capacity == 0) Fail("scanner.buffer_capacity: must be > 0");
+  const ScannerInfo limits;
+  if (s.settings.exposure < limits.min_exposure || s.settings.exposure > limits.max_exposure) {
+    Fail("scanner.exposure_us: must be in [10, 5000]");
+  }
+}
+
+void ReadCamera(TableReader t, MockCameraConfig& c) {
+  SimCameraSettings& s = c.settings;
+  PinholeCamera& k = s.intrinsics;
+  t.Vector<3>("eye_mm", c.eye_mm);
+  t.Vector<3>("look_at_mm", c.look_at_mm);
+  t.Vector<3>("up", c.up);
+  t.Int("width", k.width, 1, 16384);
+  t.Int("height", k.height, 1, 16384);
+  t.Double("fx", k.fx);
+  t.Double("fy", k.fy);
+  t.Double("cx", k.cx);
+  t.Double("cy", k.cy);
+  t.Double("k1", k.k1);
+  t.Double("k2", k.k2);
+  t.Double("k3", k.k3);
+  t.Bool("has_ptz", s.has_ptz);
+  t.Double("pan_deg", s.initial_ptz.pan_rad, kDeg);
+  t.Double("tilt_deg", s.initial_ptz.tilt_rad, kDeg);
+  t.Double("zoom", s.initial_ptz.zoom);
+  t.Double("pan_min_deg", s.ptz_limits.pan_min_rad, kDeg);
+  t.Double("pan_max_deg", s.ptz_limits.pan_max_rad, kDeg);
+  t.Double("tilt_min_deg", s.ptz_limits.tilt_min_rad, kDeg);
+  t.Double("tilt_max_deg", s.ptz_limits.tilt_max_rad, kDeg);
+  t.Double("zoom_max", s.ptz_limits.zoom_max);
+  t.Duration("exposure_s", s.exposure, 1.0);
+  ImageEffects& effects =
+      s.view == SimCameraView::kScene ? s.scene_render.effects : s.silhouette.effects;
+  t.Double("blur_sigma_px", effects.blur_sigma_px);
+  t.Double("noise_sigma", effects.noise_sigma);
+  if (s.view == SimCameraView::kScene) {
+    SceneRenderSettings& r = s.scene_render;
+    if (t.Vector<3>("light_direction", r.light_direction)) {
+      if (!(r.light_direction.norm() > 0.0)) Fail(t.path() + ".light_direction: must not be 0");
+      r.light_direction.normalize();
+    }
+    t.Double("light", r.light);
+    t.Double("ambient", r.ambient);
+    t.Double("background", r.background);
+    t.Bool("shadows", r.shadows);
+  } else {
+    SilhouetteSettings& r = s.silhouette;
+    t.Double("background", r.background);
+    t.Double("vignetting", r.vignetting);
+    t.Double("tool_grey", r.tool);
+    t.Int("supersampling", r.supersampling, 1, 16);
+  }
+  t.OptionalUint("seed", c.seed);
+  t.Finish();
+  try {
+    k.Validate();
+    LookAt(c.eye_mm, c.look_at_mm, c.up);
+  } catch (const std::invalid_argument& e) {
+    Fail(fmt::format("{}: {}", t.path(), e.what()));
+  }
+  const PtzSettings& p = s.initial_ptz;
+  const PtzLimits& l = s.ptz_limits;
+  if (!(p.pan_rad >= l.pan_min_rad && p.pan_rad <= l.pan_max_rad && p.tilt_rad >= l.tilt_min_rad &&
+        p.tilt_rad <= l.tilt_max_rad && p.zoom >= 1.0 && p.zoom <= l.zoom_max)) {
+    Fail(t.path() + ": pan_deg, tilt_deg and zoom must lie within the PTZ limits (zoom >= 1)");
+  }
+  if (ToSeconds(s.exposure) <= 0.0) Fail(t.path() + ".exposure_s: must be > 0");
+}
+
+void ReadCameras(TableReader t, std::vector<MockCameraConfig>& cameras) {
+  for (MockCameraConfig& camera : cameras) ReadCamera(t.Sub(camera.id), camera);
+  t.Finish();
+}
+
+// Converts the scene's std::invalid_argument (and mesh errors) into configuration errors.
+template <typename F>
+auto AsConfigurationError(std::string_view what, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::invalid_argument& e) {
+    Fail(fmt::format("mock cell {}: {}", what, e.what()));
+  } catch (const MeshLoadError& e) {
+    Fail(fmt::format("mock cell {}: {}", what, e.what()));
+  }
+}
+
+std::uint64_t SeedOr(const std::optional<std::uint64_t>& seed, std::uint64_t cell_seed,
+                     std::string_view stream) {
+  return seed ? *seed : Rng::DeriveSeed(cell_seed, stream);
+}
+
 }  // namespace
 
 MockCellConfig ParseMockCellConfig(std::string_view toml_text, std::string_view source) {
@@ -198,9 +466,13 @@ MockCellConfig ParseMockCellConfig(std::string_view toml_text, std::string_view 
       clock.Finish();
       if (!(config.real_time_factor > 0.0)) Fail("clock.real_time_factor: must be > 0");
     }
-    ReadRobot(top.Sub("robot"), config.robot);
+    ReadRobot(top.Sub("robot"), config);
     config.robot.seed = config.seed;
     config.robot.Validate();
+    ReadScene(top.Sub("scene"), config.scene);
+    ReadScanner(top.Sub("scanner"), config.scanner);
+    ReadCameras(top.Sub("cameras"), config.cameras);
+    top.Finish();
   } catch (const DriverError& e) {
     Fail(fmt::format("{}: {}", source, e.what()));
   }
@@ -212,14 +484,266 @@ MockCellConfig LoadMockCellConfig(const std::filesystem::path& path) {
   if (!file) Fail(fmt::format("cannot read mock cell configuration '{}'", path.string()));
   std::ostringstream text;
   text << file.rdbuf();
-  return ParseMockCellConfig(text.str(), path.string());
+  MockCellConfig config = ParseMockCellConfig(text.str(), path.string());
+  std::filesystem::path& mesh = config.scene.part_mesh;
+  if (!mesh.empty() && mesh.is_relative()) mesh = path.parent_path() / mesh;
+  return config;
 }
+
+std::vector<MockCameraConfig> DefaultMockCameras() {
+  // The tool-tip calibration area: a point the arm reaches with the tool pointing down and
+  // tilted by tens of degrees either way; the two tool cameras look at it level, 90 deg apart.
+  const Eigen::Vector3d area(400.0, -250.0, 200.0);
+  MockCameraConfig a;
+  a.id = "tool_a";
+  a.eye_mm = Eigen::Vector3d(800.0, -250.0, 220.0);
+  a.look_at_mm = area;
+  a.settings.view = SimCameraView::kToolSilhouette;
+  a.settings.initial_ptz.zoom = 2.0;
+  MockCameraConfig b = a;
+  b.id = "tool_b";
+  b.eye_mm = Eigen::Vector3d(400.0, 150.0, 220.0);
+  MockCameraConfig overhead;
+  overhead.id = "overhead";
+  overhead.eye_mm = Eigen::Vector3d(450.0, 0.0, 1000.0);
+  overhead.look_at_mm = Eigen::Vector3d(450.0, 0.0, 0.0);
+  overhead.up = Eigen::Vector3d::UnitX();
+  SimCameraSettings& o = overhead.settings;
+  o.view = SimCameraView::kScene;
+  o.has_ptz = false;
+  o.intrinsics.fx = o.intrinsics.fy = 1400.0;
+  o.intrinsics.k1 = -0.05;
+  o.intrinsics.k2 = 0.0;
+  o.scene_render.effects.blur_sigma_px = 0.6;
+  return {a, b, overhead};
+}
+
+// Records the arm's physical flange after each controller cycle (it is registered right after
+// the arm), so that the laser and the tool can be posed at any instant of the last few cycles.
+class MockCell::TruthSampler final : public SimDevice {
+ public:
+  explicit TruthSampler(SimRobot& robot) : robot_(robot) { Record(robot.clock().now()); }
+
+  void Step(CellTime now) override { Record(now); }
+
+  // The physical flange at `t`, interpolated between the recorded cycles around it (position
+  // linearly, orientation by slerp); clamped to the oldest and newest record.
+  Eigen::Isometry3d T_base_wrist_at(CellTime t) const {
+    std::lock_guard lock(mutex_);
+    const std::size_t n = std::min(count_, kHistory);
+    auto at = [&](std::size_t age) -> const Sample& {  // age 0: newest
+      return samples_[(count_ - 1 - age) % kHistory];
+    };
+    if (t >= at(0).time) return at(0).pose.ToIsometry();
+    for (std::size_t age = 1; age < n; ++age) {
+      const Sample& older = at(age);
+      if (t < older.time) continue;
+      const Sample& newer = at(age - 1);
+      const double f = ToSeconds(t - older.time) / ToSeconds(newer.time - older.time);
+      Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+      T.translation() =
+          older.pose.position_mm + f * (newer.pose.position_mm - older.pose.position_mm);
+      T.linear() = older.pose.orientation.slerp(f, newer.pose.orientation).toRotationMatrix();
+      return T;
+    }
+    return at(n - 1).pose.ToIsometry();
+  }
+
+ private:
+  // 32 ms: covers a camera's mid-exposure (half of a 10 ms exposure) and a scanner exposure.
+  static constexpr std::size_t kHistory = 8;
+  struct Sample {
+    CellTime time{};
+    Pose pose;
+  };
+  void Record(CellTime now) {
+    const Pose pose = robot_.Truth().T_base_wrist();
+    std::lock_guard lock(mutex_);
+    samples_[count_ % kHistory] = Sample{now, pose};
+    ++count_;
+  }
+
+  SimRobot& robot_;
+  mutable std::mutex mutex_;
+  std::array<Sample, kHistory> samples_;
+  std::size_t count_ = 0;
+};
+
+// Steps the scanner with the scene held shared, so that PlacePart never rebuilds the scene
+// under a measurement.
+class MockCell::ScannerStepper final : public SimDevice {
+ public:
+  ScannerStepper(SimProfileScanner& scanner, std::shared_mutex& scene_mutex)
+      : scanner_(scanner), scene_mutex_(scene_mutex) {}
+  void Step(CellTime now) override {
+    std::shared_lock lock(scene_mutex_);
+    scanner_.Step(now);
+  }
+
+ private:
+  SimProfileScanner& scanner_;
+  std::shared_mutex& scene_mutex_;
+};
 
 MockCell::MockCell(const MockCellConfig& config)
     : config_(config),
       clock_(std::make_unique<SimClock>()),
-      robot_(std::make_unique<SimRobot>(config.robot, *clock_)) {}
+      scene_(std::make_unique<Scene>()),
+      robot_(std::make_unique<SimRobot>(config.robot, *clock_)) {
+  const std::uint64_t seed = config_.seed;
+  // The scene.
+  AsConfigurationError("scene", [&] {
+    const MockSceneConfig& s = config_.scene;
+    scene_->SetTable(s.table);
+    ball_id_ = scene_->AddBall(s.ball_center_mm, s.ball_diameter_mm, {s.ball_reflectance});
+    TriangleMesh mesh;
+    std::string name;
+    if (s.part_mesh.empty()) {
+      FilletedBlock block = MakeFilletedBlock(s.procedural);
+      mesh = std::move(block.mesh);
+      feature_curves_part_ = {std::move(block.feature_curve_part)};
+      name = "filleted block";
+    } else {
+      mesh = LoadMesh(s.part_mesh);
+      feature_curves_part_ = SharpEdgePolylines(mesh, s.sharp_edge_threshold_rad);
+      name = s.part_mesh.filename().string();
+    }
+    Eigen::Isometry3d T_world_part = s.placement.T_world_part;
+    if (s.placement.random) {
+      RandomPlacementSettings random = s.placement.random_settings;
+      random.table_height_mm = s.table.height_mm;
+      T_world_part = RandomPartPose(random, SeedOr(s.placement.seed, seed, "scene.part.placement"));
+    }
+    part_id_ = scene_->AddPart(name, std::move(mesh), T_world_part, {s.part_reflectance});
+  });
 
-MockCell::~MockCell() { clock_->StopRealTime(); }
+  // The scanner: true mounting, pose source, trigger to the arm's latch, after the arm.
+  AsConfigurationError("scanner", [&] {
+    const MockScannerConfig& s = config_.scanner;
+    T_wrist_laser_true_ = TrueMounting(s.nominal_T_wrist_laser.ToIsometry(), s.mounting_error,
+                                       SeedOr(s.mounting_seed, seed, "scanner.mounting"));
+    SimProfileScannerSettings settings = s.settings;
+    settings.model.seed = SeedOr(s.seed, seed, "scanner");
+    scanner_ = std::make_unique<SimProfileScanner>(
+        s.id, *clock_, *scene_, settings, [this](CellTime t) { return TrueLaserPoseAt(t); });
+  });
+  truth_sampler_ = std::make_unique<TruthSampler>(*robot_);
+  scanner_stepper_ = std::make_unique<ScannerStepper>(*scanner_, scene_mutex_);
+  SimRobot* robot = robot_.get();
+  scanner_->SetTriggerOutput(
+      [robot](const ScannerTrigger& trigger) { robot->LatchAt(trigger.sequence, trigger.time); });
+  clock_->AddDevice(*truth_sampler_);
+  clock_->AddDevice(*scanner_stepper_);
+
+  // The cameras.
+  std::set<std::string> ids;
+  for (const MockCameraConfig& c : config_.cameras) {
+    if (!ids.insert(c.id).second) Fail(fmt::format("mock cell: camera id '{}' twice", c.id));
+    AsConfigurationError("camera '" + c.id + "'", [&] {
+      SimCameraSettings settings = c.settings;
+      settings.T_world_head = LookAt(c.eye_mm, c.look_at_mm, c.up);
+      settings.tool = config_.tool;
+      settings.seed = SeedOr(c.seed, seed, "cameras." + c.id);
+      cameras_.push_back(std::make_unique<SimCamera>(
+          c.id, *clock_, scene_.get(), settings, [this](CellTime t) { return TrueToolPoseAt(t); },
+          &scene_mutex_));
+    });
+  }
+}
+
+MockCell::~MockCell() {
+  clock_->StopRealTime();
+  clock_->RemoveDevice(*scanner_stepper_);
+  clock_->RemoveDevice(*truth_sampler_);
+}
+
+Eigen::Isometry3d MockCell::TrueLaserPoseAt(CellTime t) const {
+  return config_.T_world_base * truth_sampler_->T_base_wrist_at(t) * T_wrist_laser_true_;
+}
+
+std::optional<Eigen::Isometry3d> MockCell::TrueToolPoseAt(CellTime t) const {
+  return config_.T_world_base * truth_sampler_->T_base_wrist_at(t) *
+         config_.robot.physical_T_wrist_tool.ToIsometry();
+}
+
+const SimCamera& MockCell::FindCamera(std::string_view id) const {
+  for (const auto& camera : cameras_) {
+    if (camera->id() == id) return *camera;
+  }
+  throw DriverError(DriverErrorReason::kInvalidArgument,
+                    fmt::format("mock cell has no camera '{}'", id));
+}
+
+SimCamera& MockCell::camera(std::string_view id) { return const_cast<SimCamera&>(FindCamera(id)); }
+
+std::vector<SimCamera*> MockCell::cameras() {
+  std::vector<SimCamera*> out;
+  for (const auto& camera : cameras_) out.push_back(camera.get());
+  return out;
+}
+
+void MockCell::PlacePart(const Eigen::Isometry3d& T_world_part) {
+  if (!T_world_part.matrix().allFinite()) {
+    throw DriverError(DriverErrorReason::kInvalidArgument, "PlacePart: pose is not finite");
+  }
+  std::unique_lock lock(scene_mutex_);
+  scene_->SetPartPose(part_id_, T_world_part);
+}
+
+Eigen::Isometry3d MockCell::PlacePartRandomly(std::uint64_t seed) {
+  RandomPlacementSettings random = config_.scene.placement.random_settings;
+  random.table_height_mm = config_.scene.table.height_mm;
+  const Eigen::Isometry3d T_world_part = RandomPartPose(random, seed);
+  PlacePart(T_world_part);
+  return T_world_part;
+}
+
+void MockCell::SetScannerDisconnected(bool disconnected) {
+  scanner_->SetDisconnected(disconnected);
+}
+void MockCell::InjectScannerDropoutBurst(CellDuration duration) {
+  scanner_->InjectDropoutBurst(duration);
+}
+void MockCell::SetScannerNoiseSigma(double sigma_mm) {
+  if (!std::isfinite(sigma_mm)) {
+    throw DriverError(DriverErrorReason::kInvalidArgument, "SetScannerNoiseSigma: not finite");
+  }
+  scanner_->SetNoiseSigma(sigma_mm);
+}
+
+Eigen::Isometry3d MockCell::GroundTruth::T_wrist_tool() const {
+  return cell_.config_.robot.physical_T_wrist_tool.ToIsometry();
+}
+Eigen::Isometry3d MockCell::GroundTruth::T_world_laser_now() const {
+  return cell_.config_.T_world_base * cell_.robot_->Truth().T_base_wrist().ToIsometry() *
+         cell_.T_wrist_laser_true_;
+}
+Eigen::Isometry3d MockCell::GroundTruth::T_world_tool_now() const {
+  return cell_.config_.T_world_base * cell_.robot_->Truth().T_base_tool().ToIsometry();
+}
+Eigen::Isometry3d MockCell::GroundTruth::T_world_camera(std::string_view camera_id) const {
+  return cell_.FindCamera(camera_id).true_T_world_camera();
+}
+PinholeCamera MockCell::GroundTruth::camera_intrinsics(std::string_view camera_id) const {
+  return cell_.FindCamera(camera_id).true_intrinsics();
+}
+Eigen::Isometry3d MockCell::GroundTruth::T_world_part() const {
+  std::shared_lock lock(cell_.scene_mutex_);
+  return cell_.scene_->part_pose(cell_.part_id_);
+}
+std::vector<std::vector<Eigen::Vector3d>> MockCell::GroundTruth::feature_curves_world() const {
+  const Eigen::Isometry3d T = T_world_part();
+  std::vector<std::vector<Eigen::Vector3d>> out;
+  out.reserve(cell_.feature_curves_part_.size());
+  for (const auto& curve : cell_.feature_curves_part_) {
+    std::vector<Eigen::Vector3d>& world = out.emplace_back();
+    world.reserve(curve.size());
+    for (const Eigen::Vector3d& p : curve) world.push_back(T * p);
+  }
+  return out;
+}
+Eigen::Vector3d MockCell::GroundTruth::ball_center_world_mm() const {
+  return cell_.scene_->ball_center(cell_.ball_id_);
+}
 
 }  // namespace cellsrv::sim

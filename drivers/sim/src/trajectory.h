@@ -71,8 +71,11 @@ class CartesianPath final : public GeometricPath {
     double length = 0.0;
     // Line: p0 -> p2 (p1 unused). Blend: Bezier p0, p1 (control), p2.
     bool blend = false;
-    Eigen::Vector3d p0, p1, p2;
-    Eigen::Quaterniond q_start, q_end;
+    Eigen::Vector3d p0 = Eigen::Vector3d::Zero();
+    Eigen::Vector3d p1 = Eigen::Vector3d::Zero();
+    Eigen::Vector3d p2 = Eigen::Vector3d::Zero();
+    Eigen::Quaterniond q_start = Eigen::Quaterniond::Identity();
+    Eigen::Quaterniond q_end = Eigen::Quaterniond::Identity();
     // Blend arc-length table: u_table[i] at s = length * i / (n-1).
     std::vector<double> u_of_s;
   };

@@ -1,7 +1,7 @@
 #pragma once
 
 // The simulated cell clock. Simulated time advances in whole controller cycles (4 ms); each
-// cycle the clock steps every registered SimDevice (the arm now; scanner and cameras later) in
+// cycle the clock steps every registered SimDevice (in the mock cell: the arm, then the scanner) in
 // registration order, then publishes the new time.
 //
 // Two modes:
