@@ -1,2 +1,3 @@
 add_subdirectory(cellctl)
+add_subdirectory(demo)
 add_subdirectory(python)

@@ -10,11 +10,12 @@ target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers cellsr
   Threads::Threads)
 
 # The gRPC edge: services, status mapping, proto conversion.
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 add_library(cellsrv_api STATIC api/convert.cpp api/health_service.cpp api/server.cpp
   api/services.cpp api/status.cpp)
 cell_project_target(cellsrv_api)
 target_link_libraries(cellsrv_api PUBLIC cellsrv_cell cell_proto cell_proto_health gRPC::grpc++
-  PRIVATE gRPC::grpc++_reflection)
+  PRIVATE gRPC::grpc++_reflection opencv_imgcodecs)
 
 # Configuration of the cell-server process (TOML file + flags).
 add_library(cellsrv_app_config STATIC app/config.cpp)

@@ -11,15 +11,23 @@
 //                       [--hold-ms N] |
 //             robot stop | robot reset | robot tool --pose X,Y,Z,QW,QX,QY,QZ |
 //             sim truth | sim fault KIND [--latency-ms N --window-ms N] |
-//             sim clock [--factor F | --pause | --free-running] | sim step --cycles N
+//             sim clock [--factor F | --pause | --free-running] | sim step --cycles N |
+//             sim sensors | sim place-part [--seed N | --pose X,Y,Z,QW,QX,QY,QZ] |
+//             sim scanner-fault disconnect|reconnect|dropout|noise [--duration-ms N]
+//                               [--sigma-mm S] |
+//             scanner profile [--json] | scanner start --rate-hz N | scanner stop |
+//             scanner trigger | camera snapshot --id ID --out FILE.png
 //
 // Exit status: 0 on success, 1 when the server answered with an error (printed to stderr with its
 // code, reason and field), 2 on bad usage, 3 when the server cannot be reached.
 
 #include <chrono>
+#include <cmath>
+#include <fstream>
 #include <iomanip>
 #include <iostream>
 #include <map>
+#include <random>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -452,6 +460,121 @@ class Client {
                 [](const cell::v1::StepSimClockResponse& r) { PrintClock(r.clock()); });
   }
 
+  static void PrintProfile(const cell::v1::Profile& p) {
+    double y_min = INFINITY, y_max = -INFINITY, z_min = INFINITY, z_max = -INFINITY;
+    for (int i = 0; i < p.y_mm_size(); ++i) {
+      if (i >= p.valid_size() || !p.valid(i)) continue;
+      y_min = std::min(y_min, p.y_mm(i));
+      y_max = std::max(y_max, p.y_mm(i));
+      z_min = std::min(z_min, p.z_mm(i));
+      z_max = std::max(z_max, p.z_mm(i));
+    }
+    std::cout << "sequence   " << p.sequence() << "\n"
+              << "exposure   "
+              << TimeUtil::DurationToMicroseconds(p.exposure_start_cell_time()) / 1e6 << " .. "
+              << TimeUtil::DurationToMicroseconds(p.exposure_end_cell_time()) / 1e6 << " s\n"
+              << "valid      " << p.valid_count() << " of " << p.y_mm_size() << " points\n";
+    if (p.valid_count() > 0) {
+      std::cout << std::fixed << std::setprecision(3) << "y          " << y_min << " .. " << y_max
+                << " mm\n"
+                << "z          " << z_min << " .. " << z_max << " mm\n";
+      std::cout.unsetf(std::ios::floatfield);
+    }
+  }
+
+  int ScannerProfile() {
+    return Call(*cell_, &cell::v1::CellService::Stub::GetLatestProfile,
+                cell::v1::GetLatestProfileRequest(),
+                [](const cell::v1::GetLatestProfileResponse& r) {
+                  PrintProfile(r.profile());
+                  std::cout << "mode       " << cell::v1::ScannerMode_Name(r.mode()) << "\n";
+                });
+  }
+
+  int ScannerStart(double rate_hz) {
+    cell::v1::StartProfileScannerRequest request;
+    request.set_rate_hz(rate_hz);
+    return Call(*cell_, &cell::v1::CellService::Stub::StartProfileScanner, request,
+                [](const cell::v1::StartProfileScannerResponse& r) {
+                  std::cout << cell::v1::ScannerMode_Name(r.mode()) << "\n";
+                });
+  }
+
+  int ScannerStop() {
+    return Call(*cell_, &cell::v1::CellService::Stub::StopProfileScanner,
+                cell::v1::StopProfileScannerRequest(),
+                [](const cell::v1::StopProfileScannerResponse& r) {
+                  std::cout << cell::v1::ScannerMode_Name(r.mode()) << "\n";
+                });
+  }
+
+  int ScannerTrigger() {
+    return Call(*cell_, &cell::v1::CellService::Stub::TriggerProfile,
+                cell::v1::TriggerProfileRequest(),
+                [](const cell::v1::TriggerProfileResponse& r) { PrintProfile(r.profile()); });
+  }
+
+  int CameraSnapshot(const std::string& id, const std::string& out) {
+    cell::v1::GetCameraImageRequest request;
+    request.set_camera_id(id);
+    grpc::ClientContext context;
+    Deadline(context, 30.0);
+    cell::v1::GetCameraImageResponse response;
+    const auto status = cell_->GetCameraImage(&context, request, &response);
+    if (!status.ok()) return Fail(status);
+    std::ofstream file(out, std::ios::binary | std::ios::trunc);
+    file.write(response.png_data().data(),
+               static_cast<std::streamsize>(response.png_data().size()));
+    file.close();
+    if (!file) {
+      std::cerr << "cellctl: cannot write " << out << "\n";
+      return 1;
+    }
+    std::cout << "wrote " << out << "  (camera " << response.camera_id() << ", "
+              << response.width_px() << "x" << response.height_px() << " px, frame "
+              << response.sequence()
+              << ", t = " << TimeUtil::DurationToMilliseconds(response.cell_time()) / 1000.0
+              << " s)\n";
+    return 0;
+  }
+
+  int SimSensors() {
+    return Call(*sim_, &cell::v1::SimService::Stub::GetSensorTruth,
+                cell::v1::GetSensorTruthRequest(), [](const cell::v1::GetSensorTruthResponse& r) {
+                  std::cout << "T_wrist_laser    " << PoseText(r.true_wrist_laser_pose()) << "\n"
+                            << "T_wrist_tool     " << PoseText(r.true_wrist_tool_pose()) << "\n"
+                            << "T_world_laser    " << PoseText(r.true_world_laser_pose()) << "\n"
+                            << "T_world_tool     " << PoseText(r.true_world_tool_pose()) << "\n"
+                            << "T_world_part     " << PoseText(r.world_part_pose()) << "\n"
+                            << "ball centre      [" << r.ball_center().x_mm() << ", "
+                            << r.ball_center().y_mm() << ", " << r.ball_center().z_mm()
+                            << "] mm, diameter " << r.ball_diameter_mm() << " mm\n";
+                  for (const auto& c : r.cameras()) {
+                    const auto& k = c.intrinsics();
+                    std::cout << "camera " << c.camera_id() << "  "
+                              << PoseText(c.world_camera_pose()) << "\n  " << k.width_px() << "x"
+                              << k.height_px() << " px, f " << k.fx_px() << " px, c (" << k.cx_px()
+                              << ", " << k.cy_px() << "), k1 " << k.k1() << " k2 " << k.k2()
+                              << " k3 " << k.k3() << "\n";
+                  }
+                });
+  }
+
+  int SimPlacePart(const cell::v1::PlacePartRequest& request) {
+    return Call(*sim_, &cell::v1::SimService::Stub::PlacePart, request,
+                [&](const cell::v1::PlacePartResponse& r) {
+                  if (request.has_random_seed()) {
+                    std::cout << "seed             " << request.random_seed() << "\n";
+                  }
+                  std::cout << "T_world_part     " << PoseText(r.world_part_pose()) << "\n";
+                });
+  }
+
+  int SimScannerFault(const cell::v1::InjectScannerFaultRequest& request) {
+    return Call(*sim_, &cell::v1::SimService::Stub::InjectScannerFault, request,
+                [](const cell::v1::InjectScannerFaultResponse&) { std::cout << "injected\n"; });
+  }
+
  private:
   int Show(const cell::v1::Operation& op) {
     if (options_.json) {
@@ -573,6 +696,43 @@ int main(int argc, char** argv) {
   auto* sim_step = simc->add_subcommand("step", "advance a paused clock");
   std::int64_t cycles = 0;
   sim_step->add_option("--cycles", cycles, "4 ms controller cycles")->required();
+  auto* sim_sensors =
+      simc->add_subcommand("sensors", "true laser and tool mountings, cameras, part, ball");
+  auto* sim_place = simc->add_subcommand("place-part", "put the part at a seeded random pose");
+  std::uint64_t place_seed = 0;
+  std::string place_pose;
+  auto* seed_opt = sim_place->add_option("--seed", place_seed, "seed of the random pose");
+  auto* place_pose_opt =
+      sim_place->add_option("--pose", place_pose, "X,Y,Z (mm),QW,QX,QY,QZ: T_world_part");
+  seed_opt->excludes(place_pose_opt);
+  auto* sim_scanner_fault = simc->add_subcommand("scanner-fault", "inject a scanner fault");
+  std::string scanner_fault;
+  int fault_duration_ms = 0;
+  double fault_sigma_mm = 0.0;
+  sim_scanner_fault->add_option("kind", scanner_fault, "disconnect, reconnect, dropout, noise")
+      ->required()
+      ->check(CLI::IsMember({"disconnect", "reconnect", "dropout", "noise"}));
+  sim_scanner_fault->add_option("--duration-ms", fault_duration_ms, "dropout: how long");
+  sim_scanner_fault->add_option("--sigma-mm", fault_sigma_mm,
+                                "noise: range noise (1 sigma); negative restores");
+
+  auto* scanner = cli.add_subcommand("scanner", "the laser profile scanner");
+  scanner->require_subcommand(1);
+  auto* scanner_profile = scanner->add_subcommand("profile", "the latest profile");
+  bool profile_json = false;
+  scanner_profile->add_flag("--json", profile_json, "the whole profile as JSON");
+  auto* scanner_start = scanner->add_subcommand("start", "free-running at a rate");
+  double rate_hz = 0.0;
+  scanner_start->add_option("--rate-hz", rate_hz, "profiles per second")->required();
+  auto* scanner_stop = scanner->add_subcommand("stop", "stop free-running");
+  auto* scanner_trigger = scanner->add_subcommand("trigger", "one stop-and-look profile");
+
+  auto* camera = cli.add_subcommand("camera", "the cameras");
+  camera->require_subcommand(1);
+  auto* camera_snapshot = camera->add_subcommand("snapshot", "grab one frame as PNG");
+  std::string camera_id, camera_out;
+  camera_snapshot->add_option("--id", camera_id, "camera id (see info)")->required();
+  camera_snapshot->add_option("--out", camera_out, "PNG file to write")->required();
 
   try {
     cli.parse(argc, argv);
@@ -670,5 +830,41 @@ int main(int argc, char** argv) {
     return client.SimClock(set, request);
   }
   if (*sim_step) return client.SimStep(cycles);
+  if (*sim_sensors) return client.SimSensors();
+  if (*sim_place) {
+    cell::v1::PlacePartRequest request;
+    if (*place_pose_opt) {
+      std::vector<double> v;
+      if (!ParseNumbers(place_pose, 7, v))
+        return usage("--pose needs 7 numbers: X,Y,Z,QW,QX,QY,QZ");
+      SetPose(v, request.mutable_world_part_pose());
+    } else {
+      request.set_random_seed(*seed_opt ? place_seed : std::random_device{}());
+    }
+    return client.SimPlacePart(request);
+  }
+  if (*sim_scanner_fault) {
+    static const std::map<std::string, cell::v1::ScannerFault> kScannerFaults = {
+        {"disconnect", cell::v1::SCANNER_FAULT_DISCONNECT},
+        {"reconnect", cell::v1::SCANNER_FAULT_RECONNECT},
+        {"dropout", cell::v1::SCANNER_FAULT_DROPOUT_BURST},
+        {"noise", cell::v1::SCANNER_FAULT_NOISE_LEVEL}};
+    cell::v1::InjectScannerFaultRequest request;
+    request.set_fault(kScannerFaults.at(scanner_fault));
+    request.set_duration_ms(fault_duration_ms);
+    request.set_noise_sigma_mm(fault_sigma_mm);
+    return client.SimScannerFault(request);
+  }
+  if (*scanner_profile) {
+    if (profile_json) {
+      options.json = true;
+      return Client(options).ScannerProfile();
+    }
+    return client.ScannerProfile();
+  }
+  if (*scanner_start) return client.ScannerStart(rate_hz);
+  if (*scanner_stop) return client.ScannerStop();
+  if (*scanner_trigger) return client.ScannerTrigger();
+  if (*camera_snapshot) return client.CameraSnapshot(camera_id, camera_out);
   return 2;
 }

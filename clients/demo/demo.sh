@@ -51,6 +51,13 @@ echo "== cellctl robot move to an unreachable pose: refused before any motion"
 echo "== cellctl sim truth (mock cell only: where the arm really is)"
 "$cellctl" sim truth
 
+echo "== cellctl sim sensors (mock cell only: true mountings, cameras, part and ball)"
+"$cellctl" sim sensors
+echo "== cell-demo: sweep the scanner over the part's edge and the ball, grab the cameras (into out/)"
+"$build/clients/demo/cell-demo" --address "$CELLCTL_ADDRESS" --out "$here/out"
+echo "== cellctl scanner profile (the latest profile: the end of the ball sweep, past the ball)"
+"$cellctl" scanner profile
+
 echo "== stopping cell-server (SIGTERM)"
 kill -TERM "$pid"
 status=0

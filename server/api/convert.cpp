@@ -134,6 +134,42 @@ google::protobuf::Duration ToProtoDuration(CellTime time) {
   return google::protobuf::util::TimeUtil::NanosecondsToDuration(time.time_since_epoch().count());
 }
 
+cell::v1::Profile ToProto(const Profile& profile) {
+  cell::v1::Profile out;
+  out.set_sequence(profile.sequence);
+  *out.mutable_exposure_start_cell_time() = ToProtoDuration(profile.exposure_start);
+  *out.mutable_exposure_end_cell_time() = ToProtoDuration(profile.exposure_end);
+  const int n = static_cast<int>(profile.points_mm.size());
+  out.mutable_y_mm()->Reserve(n);
+  out.mutable_z_mm()->Reserve(n);
+  out.mutable_valid()->Reserve(n);
+  out.mutable_intensity()->Reserve(n);
+  int valid_count = 0;
+  for (int i = 0; i < n; ++i) {
+    const bool valid = i < static_cast<int>(profile.valid.size()) && profile.valid[i] != 0;
+    out.add_y_mm(profile.points_mm[i].x());
+    out.add_z_mm(profile.points_mm[i].y());
+    out.add_valid(valid);
+    out.add_intensity(i < static_cast<int>(profile.intensity.size()) ? profile.intensity[i] : 0.0f);
+    valid_count += valid ? 1 : 0;
+  }
+  out.set_valid_count(valid_count);
+  return out;
+}
+
+cell::v1::ScannerMode ToProto(ScannerMode mode) {
+  return mode == ScannerMode::kFreeRunning ? cell::v1::SCANNER_MODE_FREE_RUNNING
+                                           : cell::v1::SCANNER_MODE_IDLE;
+}
+
+cell::v1::Vector3Mm ToProtoVector(const Eigen::Vector3d& p_mm) {
+  cell::v1::Vector3Mm out;
+  out.set_x_mm(p_mm.x());
+  out.set_y_mm(p_mm.y());
+  out.set_z_mm(p_mm.z());
+  return out;
+}
+
 namespace {
 
 constexpr double kRadToDeg = 180.0 / M_PI;

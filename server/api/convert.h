@@ -9,6 +9,7 @@
 #include "cell/v1/cell_service.pb.h"
 #include "cell/v1/operation.pb.h"
 #include "cell/v1/robot.pb.h"
+#include "cellsrv/drivers/profile_scanner.h"
 #include "server/cell/cell.h"
 
 namespace cellsrv::api {
@@ -22,6 +23,9 @@ cell::v1::DriverInfo ToProto(const DriverStatus& driver);
 cell::v1::Pose ToProto(const Pose& pose);
 cell::v1::RobotState ToProto(const RobotState& state);
 google::protobuf::Duration ToProtoDuration(CellTime time);
+cell::v1::Profile ToProto(const Profile& profile);
+cell::v1::ScannerMode ToProto(ScannerMode mode);
+cell::v1::Vector3Mm ToProtoVector(const Eigen::Vector3d& p_mm);
 
 /// Checks and converts a wire pose; throws Error kInvalidArgument naming `field` (and the
 /// sub-field) when it is missing, non-finite or its quaternion is not unit length within 1e-6.

@@ -10,6 +10,8 @@
 
 #include <thread>
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "cellsrv/drivers/sim/mock_cell.h"
 #include "server/api/convert.h"
 #include "server/api/status.h"
@@ -255,6 +257,131 @@ grpc::Status CellServiceImpl::SetTool(grpc::ServerContext*, const cell::v1::SetT
   });
 }
 
+grpc::Status CellServiceImpl::GetLatestProfile(grpc::ServerContext*,
+                                               const cell::v1::GetLatestProfileRequest*,
+                                               cell::v1::GetLatestProfileResponse* response) {
+  return Handle("CellService.GetLatestProfile", gate_, [&] {
+    ProfileScanner& scanner = cell_.hardware().scanner();
+    const Profile profile = scanner.LatestProfile();
+    if (profile.sequence == 0) {
+      throw Error(ErrorCode::kNotFound, "NO_PROFILE",
+                  "the scanner has not exposed a profile yet; start it (StartProfileScanner) or "
+                  "trigger one (TriggerProfile)");
+    }
+    *response->mutable_profile() = ToProto(profile);
+    response->set_mode(ToProto(scanner.mode()));
+  });
+}
+
+grpc::Status CellServiceImpl::StreamProfiles(
+    grpc::ServerContext* context, const cell::v1::StreamProfilesRequest* request,
+    grpc::ServerWriter<cell::v1::StreamProfilesResponse>* writer) {
+  return Handle("CellService.StreamProfiles", gate_, [&] {
+    if (request->decimation() < 0 || request->decimation() > 10000) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_DECIMATION",
+                  fmt::format("decimation must be 0 to 10000, got {}", request->decimation()),
+                  "decimation");
+    }
+    if (request->max_messages() < 0) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_MAX_MESSAGES",
+                  fmt::format("max_messages must not be negative, got {}", request->max_messages()),
+                  "max_messages");
+    }
+    const std::uint64_t decimation = std::max(1, request->decimation());
+    ProfileScanner& scanner = cell_.hardware().scanner();
+    // An operator view: polls the latest profile (in wall time, as StreamRobotState) and sends
+    // each new one that passes the decimation; never consumes the scanner's buffer, so it does
+    // not take profiles away from the procedures that read them.
+    std::uint64_t last = scanner.LatestProfile().sequence;
+    std::uint64_t last_sent = last;
+    std::int64_t sent = 0;
+    while (!context->IsCancelled() && !cell_.operations().shutting_down()) {
+      const Profile profile = scanner.LatestProfile();
+      if (profile.sequence == last) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        continue;
+      }
+      last = profile.sequence;
+      if (profile.sequence % decimation != 0) continue;
+      cell::v1::StreamProfilesResponse message;
+      *message.mutable_profile() = ToProto(profile);
+      const std::uint64_t expected = last_sent / decimation + 1;
+      const std::uint64_t got = profile.sequence / decimation;
+      message.set_skipped_profiles(last_sent == 0 || got <= expected ? 0 : got - expected);
+      last_sent = profile.sequence;
+      if (!writer->Write(message)) return;  // the client went away
+      if (++sent == request->max_messages()) return;
+    }
+  });
+}
+
+grpc::Status CellServiceImpl::StartProfileScanner(
+    grpc::ServerContext*, const cell::v1::StartProfileScannerRequest* request,
+    cell::v1::StartProfileScannerResponse* response) {
+  return Handle("CellService.StartProfileScanner", gate_, [&] {
+    ProfileScanner& scanner = cell_.hardware().scanner();
+    const double rate = request->rate_hz();
+    const double max_rate = scanner.info().max_rate_hz;
+    if (!std::isfinite(rate) || rate <= 0.0 || rate > max_rate) {
+      throw Error(
+          ErrorCode::kInvalidArgument, "INVALID_RATE",
+          fmt::format("rate_hz must be greater than 0 and at most {}, got {}", max_rate, rate),
+          "rate_hz");
+    }
+    if (scanner.mode() == ScannerMode::kFreeRunning) {
+      throw Error(ErrorCode::kFailedPrecondition, "SCANNER_RUNNING",
+                  "the scanner is free-running already; stop it (StopProfileScanner) first");
+    }
+    scanner.StartFreeRunning(rate);
+    response->set_mode(ToProto(scanner.mode()));
+  });
+}
+
+grpc::Status CellServiceImpl::StopProfileScanner(grpc::ServerContext*,
+                                                 const cell::v1::StopProfileScannerRequest*,
+                                                 cell::v1::StopProfileScannerResponse* response) {
+  return Handle("CellService.StopProfileScanner", gate_, [&] {
+    ProfileScanner& scanner = cell_.hardware().scanner();
+    scanner.StopFreeRunning();
+    response->set_mode(ToProto(scanner.mode()));
+  });
+}
+
+grpc::Status CellServiceImpl::TriggerProfile(grpc::ServerContext*,
+                                             const cell::v1::TriggerProfileRequest*,
+                                             cell::v1::TriggerProfileResponse* response) {
+  return Handle("CellService.TriggerProfile", gate_, [&] {
+    ProfileScanner& scanner = cell_.hardware().scanner();
+    if (scanner.mode() == ScannerMode::kFreeRunning) {
+      throw Error(ErrorCode::kFailedPrecondition, "SCANNER_RUNNING",
+                  "the scanner is free-running; stop it (StopProfileScanner) before triggering");
+    }
+    *response->mutable_profile() = ToProto(scanner.Snapshot());
+  });
+}
+
+grpc::Status CellServiceImpl::GetCameraImage(grpc::ServerContext*,
+                                             const cell::v1::GetCameraImageRequest* request,
+                                             cell::v1::GetCameraImageResponse* response) {
+  return Handle("CellService.GetCameraImage", gate_, [&] {
+    if (request->camera_id().empty()) ThrowRequired("camera_id");
+    Camera& camera = cell_.hardware().camera(request->camera_id());
+    const CameraFrame frame = camera.Grab();
+    std::vector<unsigned char> png;
+    if (frame.image.empty() || !cv::imencode(".png", frame.image, png)) {
+      throw Error(
+          ErrorCode::kInternal, "ENCODING_FAILED",
+          fmt::format("camera '{}': the frame could not be encoded as PNG", request->camera_id()));
+    }
+    response->set_camera_id(request->camera_id());
+    response->set_png_data(png.data(), png.size());
+    response->set_width_px(frame.image.cols);
+    response->set_height_px(frame.image.rows);
+    *response->mutable_cell_time() = ToProtoDuration(frame.time);
+    response->set_sequence(frame.sequence);
+  });
+}
+
 grpc::Status OperationsServiceImpl::GetOperation(grpc::ServerContext*,
                                                  const cell::v1::GetOperationRequest* request,
                                                  cell::v1::GetOperationResponse* response) {
@@ -476,6 +603,128 @@ grpc::Status SimServiceImpl::StepSimClock(grpc::ServerContext*,
     }
     clock.StepCycles(request->cycles());
     *response->mutable_clock() = ToProto(clock);
+  });
+}
+
+namespace {
+
+cell::v1::Polyline ToProtoPolyline(const std::vector<Eigen::Vector3d>& points) {
+  cell::v1::Polyline out;
+  for (const auto& p : points) *out.add_points() = ToProtoVector(p);
+  return out;
+}
+
+}  // namespace
+
+grpc::Status SimServiceImpl::GetSensorTruth(grpc::ServerContext*,
+                                            const cell::v1::GetSensorTruthRequest*,
+                                            cell::v1::GetSensorTruthResponse* response) {
+  return Handle("SimService.GetSensorTruth", gate_, [&] {
+    const auto truth = mock_.Truth();
+    *response->mutable_world_base_pose() = ToProto(Pose::FromIsometry(truth.T_world_base()));
+    *response->mutable_true_wrist_laser_pose() = ToProto(Pose::FromIsometry(truth.T_wrist_laser()));
+    *response->mutable_true_wrist_tool_pose() = ToProto(Pose::FromIsometry(truth.T_wrist_tool()));
+    *response->mutable_true_world_laser_pose() =
+        ToProto(Pose::FromIsometry(truth.T_world_laser_now()));
+    *response->mutable_true_world_tool_pose() =
+        ToProto(Pose::FromIsometry(truth.T_world_tool_now()));
+    for (sim::SimCamera* camera : mock_.cameras()) {
+      auto* c = response->add_cameras();
+      c->set_camera_id(camera->id());
+      *c->mutable_world_camera_pose() =
+          ToProto(Pose::FromIsometry(truth.T_world_camera(camera->id())));
+      const sim::PinholeCamera k = truth.camera_intrinsics(camera->id());
+      auto* in = c->mutable_intrinsics();
+      in->set_width_px(k.width);
+      in->set_height_px(k.height);
+      in->set_fx_px(k.fx);
+      in->set_fy_px(k.fy);
+      in->set_cx_px(k.cx);
+      in->set_cy_px(k.cy);
+      in->set_k1(k.k1);
+      in->set_k2(k.k2);
+      in->set_k3(k.k3);
+    }
+    *response->mutable_world_part_pose() = ToProto(Pose::FromIsometry(truth.T_world_part()));
+    *response->mutable_ball_center() = ToProtoVector(truth.ball_center_world_mm());
+    response->set_ball_diameter_mm(truth.ball_diameter_mm());
+  });
+}
+
+grpc::Status SimServiceImpl::GetFeatureCurve(grpc::ServerContext*,
+                                             const cell::v1::GetFeatureCurveRequest*,
+                                             cell::v1::GetFeatureCurveResponse* response) {
+  return Handle("SimService.GetFeatureCurve", gate_, [&] {
+    const auto truth = mock_.Truth();
+    for (const auto& curve : truth.feature_curves_part()) {
+      *response->add_part_curves() = ToProtoPolyline(curve);
+    }
+    for (const auto& curve : truth.feature_curves_world()) {
+      *response->add_world_curves() = ToProtoPolyline(curve);
+    }
+    *response->mutable_world_part_pose() = ToProto(Pose::FromIsometry(truth.T_world_part()));
+  });
+}
+
+grpc::Status SimServiceImpl::PlacePart(grpc::ServerContext*,
+                                       const cell::v1::PlacePartRequest* request,
+                                       cell::v1::PlacePartResponse* response) {
+  return Handle("SimService.PlacePart", gate_, [&] {
+    switch (request->placement_case()) {
+      case cell::v1::PlacePartRequest::kWorldPartPose:
+        mock_.PlacePart(FromProto(request->world_part_pose(), "world_part_pose").ToIsometry());
+        break;
+      case cell::v1::PlacePartRequest::kRandomSeed:
+        mock_.PlacePartRandomly(request->random_seed());
+        break;
+      case cell::v1::PlacePartRequest::PLACEMENT_NOT_SET:
+        throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                    "placement is required: set world_part_pose or random_seed", "placement");
+    }
+    *response->mutable_world_part_pose() =
+        ToProto(Pose::FromIsometry(mock_.Truth().T_world_part()));
+  });
+}
+
+grpc::Status SimServiceImpl::InjectScannerFault(grpc::ServerContext*,
+                                                const cell::v1::InjectScannerFaultRequest* request,
+                                                cell::v1::InjectScannerFaultResponse*) {
+  return Handle("SimService.InjectScannerFault", gate_, [&] {
+    switch (request->fault()) {
+      case cell::v1::SCANNER_FAULT_DISCONNECT:
+        mock_.SetScannerDisconnected(true);
+        break;
+      case cell::v1::SCANNER_FAULT_RECONNECT: {
+        mock_.SetScannerDisconnected(false);
+        // Plugged back: reset and reactivate, as a technician would after reconnecting.
+        auto& scanner = mock_.scanner();
+        if (scanner.state() == Lifecycle::kFault) scanner.Reset();
+        if (scanner.state() == Lifecycle::kInactive) scanner.Activate();
+        break;
+      }
+      case cell::v1::SCANNER_FAULT_DROPOUT_BURST:
+        if (request->duration_ms() < 1 || request->duration_ms() > 600000) {
+          throw Error(
+              ErrorCode::kInvalidArgument, "INVALID_DURATION",
+              fmt::format("duration_ms must be 1 to 600000, got {}", request->duration_ms()),
+              "duration_ms");
+        }
+        mock_.InjectScannerDropoutBurst(std::chrono::milliseconds(request->duration_ms()));
+        break;
+      case cell::v1::SCANNER_FAULT_NOISE_LEVEL:
+        if (!std::isfinite(request->noise_sigma_mm()) || request->noise_sigma_mm() > 10.0) {
+          throw Error(ErrorCode::kInvalidArgument, "INVALID_NOISE",
+                      fmt::format("noise_sigma_mm must be at most 10 (negative restores the "
+                                  "configured noise), got {}",
+                                  request->noise_sigma_mm()),
+                      "noise_sigma_mm");
+        }
+        mock_.SetScannerNoiseSigma(request->noise_sigma_mm());
+        break;
+      default:
+        throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING", "fault is required",
+                    "fault");
+    }
   });
 }
 

@@ -42,6 +42,24 @@ class CellServiceImpl final : public cell::v1::CellService::Service {
                                    cell::v1::ResetProtectiveStopResponse* response) override;
   grpc::Status SetTool(grpc::ServerContext* context, const cell::v1::SetToolRequest* request,
                        cell::v1::SetToolResponse* response) override;
+  grpc::Status GetLatestProfile(grpc::ServerContext* context,
+                                const cell::v1::GetLatestProfileRequest* request,
+                                cell::v1::GetLatestProfileResponse* response) override;
+  grpc::Status StreamProfiles(
+      grpc::ServerContext* context, const cell::v1::StreamProfilesRequest* request,
+      grpc::ServerWriter<cell::v1::StreamProfilesResponse>* writer) override;
+  grpc::Status StartProfileScanner(grpc::ServerContext* context,
+                                   const cell::v1::StartProfileScannerRequest* request,
+                                   cell::v1::StartProfileScannerResponse* response) override;
+  grpc::Status StopProfileScanner(grpc::ServerContext* context,
+                                  const cell::v1::StopProfileScannerRequest* request,
+                                  cell::v1::StopProfileScannerResponse* response) override;
+  grpc::Status TriggerProfile(grpc::ServerContext* context,
+                              const cell::v1::TriggerProfileRequest* request,
+                              cell::v1::TriggerProfileResponse* response) override;
+  grpc::Status GetCameraImage(grpc::ServerContext* context,
+                              const cell::v1::GetCameraImageRequest* request,
+                              cell::v1::GetCameraImageResponse* response) override;
 
  private:
   Cell& cell_;
@@ -93,6 +111,17 @@ class SimServiceImpl final : public cell::v1::SimService::Service {
   grpc::Status StepSimClock(grpc::ServerContext* context,
                             const cell::v1::StepSimClockRequest* request,
                             cell::v1::StepSimClockResponse* response) override;
+  grpc::Status GetSensorTruth(grpc::ServerContext* context,
+                              const cell::v1::GetSensorTruthRequest* request,
+                              cell::v1::GetSensorTruthResponse* response) override;
+  grpc::Status GetFeatureCurve(grpc::ServerContext* context,
+                               const cell::v1::GetFeatureCurveRequest* request,
+                               cell::v1::GetFeatureCurveResponse* response) override;
+  grpc::Status PlacePart(grpc::ServerContext* context, const cell::v1::PlacePartRequest* request,
+                         cell::v1::PlacePartResponse* response) override;
+  grpc::Status InjectScannerFault(grpc::ServerContext* context,
+                                  const cell::v1::InjectScannerFaultRequest* request,
+                                  cell::v1::InjectScannerFaultResponse* response) override;
 
  private:
   sim::MockCell& mock_;

@@ -4,9 +4,12 @@
 // (MakeMockHardware); a cell with real devices is another.
 
 #include <memory>
+#include <string>
 #include <vector>
 
+#include "cellsrv/drivers/camera.h"
 #include "cellsrv/drivers/clock.h"
+#include "cellsrv/drivers/profile_scanner.h"
 #include "cellsrv/drivers/robot.h"
 
 namespace cellsrv {
@@ -20,8 +23,15 @@ class CellHardware {
   virtual ~CellHardware() = default;
 
   virtual Robot& robot() = 0;
+  /// The laser profile scanner on the flange.
+  virtual ProfileScanner& scanner() = 0;
+  /// A camera by its driver id. Throws Error kNotFound (reason CAMERA_NOT_FOUND, field
+  /// `camera_id`) naming the id and the known ids when there is no such camera.
+  virtual Camera& camera(const std::string& id) = 0;
+  /// The camera ids, in configuration order.
+  virtual std::vector<std::string> camera_ids() const = 0;
   virtual Clock& clock() = 0;
-  /// Every driver, for the cell's info and state.
+  /// Every driver (robot, scanner, cameras), for the cell's info and state.
   virtual std::vector<const Driver*> drivers() const = 0;
   /// The simulation behind a mock cell (ground truth, faults, clock control); nullptr on real
   /// hardware.

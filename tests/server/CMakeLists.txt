@@ -5,3 +5,6 @@ cell_add_test(test_server_robot SOURCES test_server_robot.cpp LIBS cellsrv_api c
   PROPERTIES TIMEOUT 180)
 target_compile_definitions(test_server_config PRIVATE
   CELL_EXAMPLE_SERVER_TOML="${PROJECT_SOURCE_DIR}/deploy/cell-server.toml")
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+cell_add_test(test_server_sensors SOURCES test_server_sensors.cpp
+  LIBS cellsrv_api cellsrv_storage opencv_imgcodecs PROPERTIES TIMEOUT 300)

@@ -115,10 +115,18 @@ TEST_F(ApiTest, GetCellInfoDescribesTheServer) {
   EXPECT_EQ(response.info().database_schema_version(),
             storage::Database::supported_schema_version());
   EXPECT_GT(response.info().start_time().seconds(), 0);
-  ASSERT_EQ(response.info().drivers_size(), 1);
-  EXPECT_EQ(response.info().drivers(0).id(), "robot");
-  EXPECT_EQ(response.info().drivers(0).type(), "robot");
-  EXPECT_EQ(response.info().drivers(0).state(), v1::LIFECYCLE_STATE_ACTIVE);
+  // The robot, the laser scanner and the three cameras, all ACTIVE.
+  ASSERT_EQ(response.info().drivers_size(), 5);
+  const std::vector<std::pair<std::string, std::string>> expected = {{"robot", "robot"},
+                                                                     {"scanner", "scanner"},
+                                                                     {"tool_a", "camera"},
+                                                                     {"tool_b", "camera"},
+                                                                     {"overhead", "camera"}};
+  for (int i = 0; i < 5; ++i) {
+    EXPECT_EQ(response.info().drivers(i).id(), expected[i].first);
+    EXPECT_EQ(response.info().drivers(i).type(), expected[i].second);
+    EXPECT_EQ(response.info().drivers(i).state(), v1::LIFECYCLE_STATE_ACTIVE);
+  }
 }
 
 TEST_F(ApiTest, MalformedOperationNameIsInvalidArgumentNamingTheField) {
