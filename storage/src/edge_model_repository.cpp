@@ -92,18 +92,8 @@ Page<EdgeModel> EdgeModelRepository::List(const PageRequest& request) {
 
 void EdgeModelRepository::Delete(const std::string& id) {
   ValidateResourceId("id", id);
-  const std::string name = ResourceName(id);
-  auto& connection = ConnectionOf(db_);
-  Translated(fmt::format("deleting {}", name), [&] {
-    Transaction transaction(db_);
-    if (!internal::Exists(connection, "SELECT 1 FROM edge_models WHERE id = ?", id)) {
-      throw NotFoundError(name);
-    }
-    internal::RequireUnreferenced(
-        connection, "SELECT id FROM paths WHERE edge_model_id = ? LIMIT 1", id, name, "paths");
-    internal::ExecuteWithId(connection, "DELETE FROM edge_models WHERE id = ?", id);
-    transaction.Commit();
-  });
+  internal::DeleteUnreferenced(db_, "edge_models", id, ResourceName(id),
+                               "SELECT id FROM paths WHERE edge_model_id = ? LIMIT 1", "paths");
 }
 
 }  // namespace cellsrv::storage

@@ -126,18 +126,8 @@ Page<ReferencePart> ReferencePartRepository::List(const PageRequest& request) {
 
 void ReferencePartRepository::Delete(const std::string& id) {
   ValidateResourceId("id", id);
-  const std::string name = ResourceName(id);
-  auto& connection = ConnectionOf(db_);
-  Translated(fmt::format("deleting {}", name), [&] {
-    Transaction transaction(db_);
-    if (!internal::Exists(connection, "SELECT 1 FROM reference_parts WHERE id = ?", id)) {
-      throw NotFoundError(name);
-    }
-    internal::RequireUnreferenced(
-        connection, "SELECT id FROM paths WHERE reference_part_id = ? LIMIT 1", id, name, "paths");
-    internal::ExecuteWithId(connection, "DELETE FROM reference_parts WHERE id = ?", id);
-    transaction.Commit();
-  });
+  internal::DeleteUnreferenced(db_, "reference_parts", id, ResourceName(id),
+                               "SELECT id FROM paths WHERE reference_part_id = ? LIMIT 1", "paths");
 }
 
 }  // namespace cellsrv::storage

@@ -253,4 +253,19 @@ PageCursor DecodePageToken(std::string_view scope, const std::string& token) {
   return cursor;
 }
 
+void DeleteUnreferenced(Database& db, std::string_view table, std::string_view id,
+                        const std::string& resource_name, const std::string& referrer_sql,
+                        std::string_view referrer_collection) {
+  auto& connection = ConnectionOf(db);
+  Translated(fmt::format("deleting {}", resource_name), [&] {
+    Transaction transaction(db);
+    if (!Exists(connection, fmt::format("SELECT 1 FROM {} WHERE id = ?", table), id)) {
+      throw NotFoundError(resource_name);
+    }
+    RequireUnreferenced(connection, referrer_sql, id, resource_name, referrer_collection);
+    ExecuteWithId(connection, fmt::format("DELETE FROM {} WHERE id = ?", table), id);
+    transaction.Commit();
+  });
+}
+
 }  // namespace cellsrv::storage::internal

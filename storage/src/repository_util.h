@@ -73,6 +73,13 @@ void RequireReferenced(Connection& connection, const std::string& sql, std::stri
 void RequireUnreferenced(Connection& connection, const std::string& sql, std::string_view id,
                          const std::string& resource_name, std::string_view referrer_collection);
 
+/// Deletes the row `id` of `table` in one transaction: NotFoundError(resource_name) if it does
+/// not exist, FailedPreconditionError if `referrer_sql` (one parameter: the id) finds a referrer
+/// in `referrer_collection` (see RequireUnreferenced).
+void DeleteUnreferenced(Database& db, std::string_view table, std::string_view id,
+                        const std::string& resource_name, const std::string& referrer_sql,
+                        std::string_view referrer_collection);
+
 /// Inserts (owner_id, calibration_id) rows with `sql`, after checking every calibration exists.
 void InsertCalibrationLinks(Connection& connection, const std::string& sql,
                             std::string_view owner_id, const std::string& owner_name,

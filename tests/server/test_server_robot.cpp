@@ -16,22 +16,16 @@
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
 #include "server/api/server.h"
+#include "tests/server/mock_cell_fixture.h"
 
 namespace cellsrv::api {
 namespace {
 
+using testing::FromWire;
 using ::testing::HasSubstr;
+using testing::ReasonAndField;
+using testing::ToWire;
 namespace v1 = cell::v1;
-
-std::pair<std::string, std::string> ReasonAndField(const grpc::Status& status) {
-  google::rpc::Status rich;
-  google::rpc::ErrorInfo info;
-  if (rich.ParseFromString(status.error_details()) && rich.details_size() == 1) {
-    rich.details(0).UnpackTo(&info);
-  }
-  const auto field = info.metadata().find("field");
-  return {info.reason(), field == info.metadata().end() ? "" : field->second};
-}
 
 double Distance(const v1::Pose& a, const v1::Pose& b) {
   return std::hypot(a.position().x_mm() - b.position().x_mm(),
@@ -39,27 +33,10 @@ double Distance(const v1::Pose& a, const v1::Pose& b) {
                     a.position().z_mm() - b.position().z_mm());
 }
 
-class RobotApiTest : public ::testing::Test {
+class RobotApiTest : public testing::MockCellApiTest {
  protected:
   // Simulated time runs 20 times faster than real time, so moves take little wall time.
-  static constexpr double kRealTimeFactor = 20.0;
-
-  void SetUp() override {
-    sim::MockCellConfig config;
-    config.seed = 7;
-    config.real_time_factor = kRealTimeFactor;
-    cell_ = std::make_unique<Cell>(Cell::Options{}, storage::Database::Open(":memory:"),
-                                   MakeMockHardware(config));
-    server_ = std::make_unique<ApiServer>(*cell_, "127.0.0.1:0");
-    auto channel = server_->InProcessChannel();
-    cell_stub_ = v1::CellService::NewStub(channel);
-    ops_stub_ = v1::OperationsService::NewStub(channel);
-    sim_stub_ = v1::SimService::NewStub(channel);
-  }
-  void TearDown() override {
-    server_.reset();
-    cell_.reset();
-  }
+  RobotApiTest() : MockCellApiTest(/*seed=*/7, /*real_time_factor=*/20.0) {}
 
   v1::RobotState State() {
     grpc::ClientContext context;
@@ -101,12 +78,6 @@ class RobotApiTest : public ::testing::Test {
     const auto until = State().sequence() + cycles;
     while (State().sequence() < until) std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
-
-  std::unique_ptr<Cell> cell_;
-  std::unique_ptr<ApiServer> server_;
-  std::unique_ptr<v1::CellService::Stub> cell_stub_;
-  std::unique_ptr<v1::OperationsService::Stub> ops_stub_;
-  std::unique_ptr<v1::SimService::Stub> sim_stub_;
 };
 
 TEST_F(RobotApiTest, UnreachablePoseIsRefusedAndTheRobotDoesNotMove) {

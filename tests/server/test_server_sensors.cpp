@@ -18,45 +18,16 @@
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
 #include "server/api/server.h"
+#include "tests/server/mock_cell_fixture.h"
 
 namespace cellsrv::api {
 namespace {
 
+using testing::FromWire;
 using ::testing::HasSubstr;
+using testing::ReasonAndField;
+using testing::ToWire;
 namespace v1 = cell::v1;
-
-std::pair<std::string, std::string> ReasonAndField(const grpc::Status& status) {
-  google::rpc::Status rich;
-  google::rpc::ErrorInfo info;
-  if (rich.ParseFromString(status.error_details()) && rich.details_size() == 1) {
-    rich.details(0).UnpackTo(&info);
-  }
-  const auto field = info.metadata().find("field");
-  return {info.reason(), field == info.metadata().end() ? "" : field->second};
-}
-
-Eigen::Isometry3d FromWire(const v1::Pose& p) {
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  T.linear() = Eigen::Quaterniond(p.orientation().w(), p.orientation().x(), p.orientation().y(),
-                                  p.orientation().z())
-                   .normalized()
-                   .toRotationMatrix();
-  T.translation() << p.position().x_mm(), p.position().y_mm(), p.position().z_mm();
-  return T;
-}
-
-v1::Pose ToWire(const Eigen::Isometry3d& T) {
-  v1::Pose p;
-  const Eigen::Quaterniond q(T.rotation());
-  p.mutable_position()->set_x_mm(T.translation().x());
-  p.mutable_position()->set_y_mm(T.translation().y());
-  p.mutable_position()->set_z_mm(T.translation().z());
-  p.mutable_orientation()->set_w(q.w());
-  p.mutable_orientation()->set_x(q.x());
-  p.mutable_orientation()->set_y(q.y());
-  p.mutable_orientation()->set_z(q.z());
-  return p;
-}
 
 const v1::DriverInfo* FindDriver(const v1::CellInfo& info, const std::string& id) {
   for (const auto& d : info.drivers()) {
@@ -65,26 +36,9 @@ const v1::DriverInfo* FindDriver(const v1::CellInfo& info, const std::string& id
   return nullptr;
 }
 
-class SensorApiTest : public ::testing::Test {
+class SensorApiTest : public testing::MockCellApiTest {
  protected:
-  static constexpr double kRealTimeFactor = 5.0;
-
-  void SetUp() override {
-    sim::MockCellConfig config;
-    config.seed = 11;
-    config.real_time_factor = kRealTimeFactor;
-    cell_ = std::make_unique<Cell>(Cell::Options{}, storage::Database::Open(":memory:"),
-                                   MakeMockHardware(config));
-    server_ = std::make_unique<ApiServer>(*cell_, "127.0.0.1:0");
-    auto channel = server_->InProcessChannel();
-    cell_stub_ = v1::CellService::NewStub(channel);
-    ops_stub_ = v1::OperationsService::NewStub(channel);
-    sim_stub_ = v1::SimService::NewStub(channel);
-  }
-  void TearDown() override {
-    server_.reset();
-    cell_.reset();
-  }
+  SensorApiTest() : MockCellApiTest(/*seed=*/11, /*real_time_factor=*/5.0) {}
 
   v1::GetSensorTruthResponse Truth() {
     grpc::ClientContext context;
@@ -132,12 +86,6 @@ class SensorApiTest : public ::testing::Test {
     ASSERT_TRUE(done.operation().done());
     ASSERT_FALSE(done.operation().has_error()) << done.operation().error().message();
   }
-
-  std::unique_ptr<Cell> cell_;
-  std::unique_ptr<ApiServer> server_;
-  std::unique_ptr<v1::CellService::Stub> cell_stub_;
-  std::unique_ptr<v1::OperationsService::Stub> ops_stub_;
-  std::unique_ptr<v1::SimService::Stub> sim_stub_;
 };
 
 TEST_F(SensorApiTest, CellInfoListsTheScannerAndTheCamerasActive) {
