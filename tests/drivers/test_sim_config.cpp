@@ -48,8 +48,21 @@ TEST(SimConfigTest, DeployedFileHoldsTheDocumentedDefaults) {
   EXPECT_EQ(r.stop_decel_mm_per_s2, defaults.stop_decel_mm_per_s2);
   EXPECT_EQ(r.stop_decel_rad_per_s2, defaults.stop_decel_rad_per_s2);
   EXPECT_EQ(r.max_tcp_speed_mm_per_s, defaults.max_tcp_speed_mm_per_s);
-  // The physical tool is a realistic, slightly bent needle (not the identity default).
-  EXPECT_EQ(r.physical_T_wrist_tool.position_mm, Eigen::Vector3d(0.8, -1.1, 150.3));
+  // The tool drawing is a straight 150 mm needle; the true one is bent and offset by a seeded
+  // error of the documented size (MockCell applies it, see test_mock_cell_config).
+  const MockCellConfig code_defaults;
+  EXPECT_EQ(config.nominal_T_wrist_tool.position_mm, Eigen::Vector3d(0.0, 0.0, 150.0));
+  EXPECT_EQ(config.nominal_T_wrist_tool.position_mm,
+            code_defaults.nominal_T_wrist_tool.position_mm);
+  EXPECT_LT(config.nominal_T_wrist_tool.orientation.angularDistance(Eigen::Quaterniond::Identity()),
+            1e-15);
+  EXPECT_DOUBLE_EQ(config.tool_mounting_error.rotation_error_rad, 0.5 * M_PI / 180.0);
+  EXPECT_EQ(config.tool_mounting_error.rotation_error_rad,
+            code_defaults.tool_mounting_error.rotation_error_rad);
+  EXPECT_EQ(config.tool_mounting_error.translation_error_mm, 1.5);
+  EXPECT_EQ(config.tool_mounting_error.translation_error_mm,
+            code_defaults.tool_mounting_error.translation_error_mm);
+  EXPECT_FALSE(config.tool_mounting_seed.has_value());
 }
 
 TEST(SimConfigTest, MissingKeysTakeDefaultsAndValuesAreConverted) {
@@ -59,17 +72,23 @@ seed = 9
 [robot.kinematic_errors]
 twist_sigma_deg = 0.0
 link_length_sigma_mm = 0
-[robot.physical_tool]
+[robot.physical_tool.mounting]
 position_mm = [0, 0, 100]
 rpy_deg = [0, 0, 90]
+translation_error_mm = 0.25
+seed = 77
 )");
   EXPECT_EQ(config.seed, 9u);
   EXPECT_EQ(config.robot.kinematic_errors.twist_sigma_rad, 0.0);
   EXPECT_EQ(config.robot.kinematic_errors.link_length_sigma_mm, 0.0);
   EXPECT_EQ(config.robot.repeatability.rp_mm, 0.02);
-  const Eigen::Vector3d x =
-      config.robot.physical_T_wrist_tool.orientation * Eigen::Vector3d::UnitX();
+  const Eigen::Vector3d x = config.nominal_T_wrist_tool.orientation * Eigen::Vector3d::UnitX();
   EXPECT_LT((x - Eigen::Vector3d::UnitY()).norm(), 1e-12);
+  EXPECT_EQ(config.nominal_T_wrist_tool.position_mm, Eigen::Vector3d(0, 0, 100));
+  EXPECT_EQ(config.tool_mounting_error.translation_error_mm, 0.25);
+  EXPECT_EQ(config.tool_mounting_error.rotation_error_rad,
+            MockCellConfig().tool_mounting_error.rotation_error_rad);
+  EXPECT_EQ(config.tool_mounting_seed, std::optional<std::uint64_t>(77));
 }
 
 std::string ErrorOf(const std::string& toml) {

@@ -1,6 +1,7 @@
 // The mock cell's configuration (deploy/mock-cell.toml: scene, scanner, cameras, tool) and the
-// MockCell built from it: defaults, rejected typos, the ground truth, part placement, scanner
-// faults, and the tool cameras seeing the physical tool where it truly is.
+// MockCell built from it: defaults, rejected typos, the ground truth (including the seeded tool
+// mounting), part placement, scanner faults, and the tool cameras seeing the physical tool where
+// it truly is.
 
 #include <chrono>
 #include <cmath>
@@ -10,6 +11,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "cellsrv/drivers/sim/rng.h"
 #include "mock_cell_test_util.h"
 
 namespace cellsrv::sim {
@@ -153,7 +155,12 @@ TEST(MockCellConfigTest, TheCellExposesItsDevicesAndTheirGroundTruth) {
   const Eigen::Isometry3d nominal = config.scanner.nominal_T_wrist_laser.ToIsometry();
   EXPECT_NEAR(RotationAngle(nominal, truth.T_wrist_laser()), 1.0 * kDegree, 1e-12);
   EXPECT_NEAR((nominal.inverse() * truth.T_wrist_laser()).translation().norm(), 3.0, 1e-12);
-  EXPECT_TRUE(truth.T_wrist_tool().isApprox(config.robot.physical_T_wrist_tool.ToIsometry()));
+  // So is the tool: the drawing's straight needle, bent and offset by the seeded error.
+  const Eigen::Isometry3d tool_drawing = config.nominal_T_wrist_tool.ToIsometry();
+  EXPECT_NEAR(RotationAngle(tool_drawing, truth.T_wrist_tool()), 0.5 * kDegree, 1e-12);
+  EXPECT_NEAR((tool_drawing.inverse() * truth.T_wrist_tool()).translation().norm(), 1.5, 1e-12);
+  EXPECT_TRUE(truth.T_wrist_tool().isApprox(
+      cell.robot().Truth().physical_T_wrist_tool().ToIsometry(), 1e-15));
   // The feature truth: one curve, in the part and (moved by the part pose) in the world.
   ASSERT_EQ(truth.feature_curves_part().size(), 1u);
   const auto& part = truth.feature_curves_part()[0];
@@ -174,6 +181,46 @@ TEST(MockCellConfigTest, TheCellExposesItsDevicesAndTheirGroundTruth) {
   const Eigen::Vector3d b = truth.T_world_camera("tool_b").linear().col(2);
   EXPECT_NEAR(std::acos(a.dot(b)), 90.0 * kDegree, 5.0 * kDegree);
   EXPECT_EQ(truth.camera_intrinsics("tool_a").fx, 2.0 * 1760.0);  // zoom 2
+}
+
+TEST(MockCellConfigTest, TheTrueToolIsTheDrawingWithASeededMountingError) {
+  MockCellConfig config;
+  config.seed = 5;
+  config.nominal_T_wrist_tool.position_mm = Eigen::Vector3d(0.0, 0.0, 120.0);
+  const auto true_tool = [](const MockCellConfig& c) { return MockCell(c).Truth().T_wrist_tool(); };
+  const Eigen::Isometry3d drawing = config.nominal_T_wrist_tool.ToIsometry();
+  const Eigen::Isometry3d a = true_tool(config);
+  // The error has exactly the configured size, in the tool frame.
+  EXPECT_NEAR(RotationAngle(drawing, a), config.tool_mounting_error.rotation_error_rad, 1e-12);
+  EXPECT_NEAR((drawing.inverse() * a).translation().norm(),
+              config.tool_mounting_error.translation_error_mm, 1e-12);
+  // Same seed, same tool; the arm, the cameras and the simulation API all see it.
+  EXPECT_TRUE(true_tool(config).isApprox(a, 0.0));
+  {
+    MockCell cell(config);
+    EXPECT_TRUE(cell.robot().Truth().physical_T_wrist_tool().ToIsometry().isApprox(a, 1e-15));
+    const Eigen::Isometry3d flange = cell.robot().Truth().T_base_wrist().ToIsometry();
+    EXPECT_TRUE(cell.Truth().T_world_tool_now().isApprox(flange * a, 1e-12));
+  }
+  // The stream derives from the cell seed, and an explicit seed overrides it.
+  MockCellConfig other = config;
+  other.seed = 6;
+  EXPECT_GT((true_tool(other).translation() - a.translation()).norm(), 1e-3);
+  other.tool_mounting_seed = Rng::DeriveSeed(5, "robot.tool.mounting");
+  EXPECT_TRUE(true_tool(other).isApprox(a, 0.0));
+  // No error: the true tool is the drawing exactly.
+  MockCellConfig exact = config;
+  exact.tool_mounting_error = MountingError{0.0, 0.0};
+  EXPECT_TRUE(true_tool(exact).isApprox(drawing, 0.0));
+  // A non-finite error is a configuration error naming the tool mounting.
+  exact.tool_mounting_error.translation_error_mm = NAN;
+  try {
+    MockCell cell(exact);
+    ADD_FAILURE() << "accepted a NaN tool mounting error";
+  } catch (const DriverError& e) {
+    EXPECT_EQ(e.reason(), DriverErrorReason::kConfiguration);
+    EXPECT_THAT(e.what(), HasSubstr("tool mounting"));
+  }
 }
 
 TEST(MockCellConfigTest, PlacingAPartMovesTheSceneAndTheFeatureTruth) {

@@ -177,7 +177,14 @@ void ReadRobot(TableReader robot, MockCellConfig& config) {
   }
   {
     TableReader tool = robot.Sub("physical_tool");
-    ReadPose(tool, s.physical_T_wrist_tool);
+    {
+      TableReader mount = tool.Sub("mounting");
+      ReadPose(mount, config.nominal_T_wrist_tool);
+      mount.Double("rotation_error_deg", config.tool_mounting_error.rotation_error_rad, kDeg);
+      mount.Double("translation_error_mm", config.tool_mounting_error.translation_error_mm);
+      mount.OptionalUint("seed", config.tool_mounting_seed);
+      mount.Finish();
+    }
     tool.Double("shaft_radius_mm", config.tool.shaft_radius_mm);
     tool.Double("shaft_length_mm", config.tool.shaft_length_mm);
     tool.Double("cone_length_mm", config.tool.cone_length_mm);
@@ -585,11 +592,25 @@ class MockCell::ScannerStepper final : public SimDevice {
   std::shared_mutex& scene_mutex_;
 };
 
+namespace {
+
+// `config` with the arm's physical tool set to the true tool mounting.
+MockCellConfig WithTrueToolMounting(MockCellConfig config) {
+  AsConfigurationError("tool mounting", [&] {
+    config.robot.physical_T_wrist_tool = Pose::FromIsometry(
+        TrueMounting(config.nominal_T_wrist_tool.ToIsometry(), config.tool_mounting_error,
+                     SeedOr(config.tool_mounting_seed, config.seed, "robot.tool.mounting")));
+  });
+  return config;
+}
+
+}  // namespace
+
 MockCell::MockCell(const MockCellConfig& config)
-    : config_(config),
+    : config_(WithTrueToolMounting(config)),
       clock_(std::make_unique<SimClock>()),
       scene_(std::make_unique<Scene>()),
-      robot_(std::make_unique<SimRobot>(config.robot, *clock_)) {
+      robot_(std::make_unique<SimRobot>(config_.robot, *clock_)) {
   const std::uint64_t seed = config_.seed;
   // The scene.
   AsConfigurationError("scene", [&] {

@@ -23,8 +23,9 @@
 // - Every scanner trigger pulse (free-running or snapshot) goes to SimRobot::LatchAt(sequence,
 //   t), so each profile has exactly one latched (nominal) pose with the same sequence number.
 // - The tool cameras and the overhead camera render the physical tool at its true pose
-//   T_world_base * SimRobot::Truth().T_base_tool() (the arm's physical tool, config
-//   [robot.physical_tool]) at mid-exposure.
+//   T_world_base * SimRobot::Truth().T_base_tool() at mid-exposure; the arm's physical tool is
+//   the nominal tool mounting with a seeded error (TrueMounting, config
+//   [robot.physical_tool.mounting]).
 // - Ground truth is available through `Truth()` only; the server's algorithms must never use it.
 //
 // Configuration file: TOML; see deploy/mock-cell.toml for every key, its unit and default.
@@ -35,7 +36,7 @@
 //
 // Seeds: every stochastic process has an explicit seed. Unless the file gives one, each is
 // derived from [cell].seed with Rng::DeriveSeed(seed, "<stream>") where <stream> is "scanner",
-// "scanner.mounting", "scene.part.placement" or "cameras.<id>".
+// "scanner.mounting", "robot.tool.mounting", "scene.part.placement" or "cameras.<id>".
 
 #include <cstdint>
 #include <filesystem>
@@ -127,10 +128,19 @@ struct MockCellConfig {
   /// The robot base in the world. Identity: the base frame is the world frame.
   Eigen::Isometry3d T_world_base = Eigen::Isometry3d::Identity();
   /// The arm. The reader sets `robot.seed` to `seed`; a config built in code sets both.
+  /// MockCell overwrites `robot.physical_T_wrist_tool` with the true tool mounting below.
   SimRobotSettings robot;
-  /// Shape of the tool physically mounted on the flange (its mounting, the true T_wrist_tool,
-  /// is `robot.physical_T_wrist_tool`): a cylinder ending in a cone whose apex is the TCP.
+  /// Shape of the tool physically mounted on the flange: a cylinder ending in a cone whose apex
+  /// is the TCP.
   ToolGeometry tool;
+  /// The tool's mounting drawing, the nominal T_wrist_tool: a straight 150 mm needle along the
+  /// flange's z axis. The true T_wrist_tool (the arm's `physical_T_wrist_tool`, what the cameras
+  /// render and the server must calibrate) is TrueMounting(nominal_T_wrist_tool,
+  /// tool_mounting_error, seed): a bent and offset needle.
+  Pose nominal_T_wrist_tool{Eigen::Vector3d(0.0, 0.0, 150.0), Eigen::Quaterniond::Identity()};
+  MountingError tool_mounting_error{0.008726646259971648, 1.5};  // 0.5 deg, 1.5 mm
+  /// nullopt: derived from the cell seed ("robot.tool.mounting").
+  std::optional<std::uint64_t> tool_mounting_seed;
   MockSceneConfig scene;
   MockScannerConfig scanner;
   /// Ids must be unique; exactly the three of DefaultMockCameras() when read from a file.
@@ -196,7 +206,8 @@ class MockCell {
     const Eigen::Isometry3d& T_world_base() const { return cell_.config_.T_world_base; }
     /// The true laser mounting (nominal with the seeded misalignment).
     const Eigen::Isometry3d& T_wrist_laser() const { return cell_.T_wrist_laser_true_; }
-    /// The physically mounted tool (the cone's apex is its origin).
+    /// The physically mounted tool, nominal with the seeded error (the cone's apex is its
+    /// origin).
     Eigen::Isometry3d T_wrist_tool() const;
     /// The true laser pose now (the arm's physical flange now, no interpolation).
     Eigen::Isometry3d T_world_laser_now() const;
