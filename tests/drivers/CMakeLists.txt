@@ -3,7 +3,7 @@
 set(mock_cell_toml "${CMAKE_CURRENT_SOURCE_DIR}/../../deploy/mock-cell.toml")
 
 foreach(name sim_kinematics sim_accuracy sim_motion sim_latch sim_determinism sim_config
-        sim_clock)
+        sim_clock sim_rng)
   cell_add_test(test_${name}
     SOURCES test_${name}.cpp
     LIBS cellsrv_drivers_sim

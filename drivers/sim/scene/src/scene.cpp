@@ -48,14 +48,11 @@ struct Part {
   std::string name;
   TriangleMesh mesh;
   Eigen::Isometry3d T_world_part;
-  Eigen::Isometry3d T_part_world;
-  // Plain-matrix copies for the per-ray path (cheaper than Isometry products).
-  Eigen::Matrix3d R_world_part;
-  Eigen::Matrix3d R_part_world;
-  Eigen::Vector3d t_part_world;
-  // Per triangle: unit normal and offset (n . a) in the part frame, in double. One cache line
-  // per hit instead of an index triple plus three vertices.
+  // Per triangle: unit normal and offset (n . a) in the part frame, in double.
   std::vector<Eigen::Vector4d> planes;
+  // The same planes in the world at the current pose, for the per-ray path: one cache line per
+  // hit and no frame change per ray.
+  std::vector<Eigen::Vector4d> world_planes;
   double reflectance;
   int object = -1;
   unsigned geometry_id = RTC_INVALID_GEOMETRY_ID;  // in the Embree scene
@@ -77,10 +74,14 @@ void WriteWorldVertices(const Part& part, RTCGeometry geometry) {
 
 void SetPose(Part& part, const Eigen::Isometry3d& T_world_part) {
   part.T_world_part = T_world_part;
-  part.T_part_world = T_world_part.inverse();
-  part.R_world_part = T_world_part.linear();
-  part.R_part_world = part.T_part_world.linear();
-  part.t_part_world = part.T_part_world.translation();
+  const Eigen::Matrix3d R = T_world_part.linear();
+  const Eigen::Vector3d t = T_world_part.translation();
+  part.world_planes.resize(part.planes.size());
+  for (std::size_t i = 0; i < part.planes.size(); ++i) {
+    const Eigen::Vector3d n = R * part.planes[i].head<3>();
+    // n_world . (R p + t) = n . p + n_world . t
+    part.world_planes[i] << n, part.planes[i].w() + n.dot(t);
+  }
 }
 
 }  // namespace
@@ -167,16 +168,14 @@ struct Scene::Impl {
   // Exact (double) hit on the triangle Embree reported.
   void RefineMeshHit(const Ray& ray, unsigned geometry, unsigned primitive, RayHit& hit) const {
     const Part& part = *parts[part_of_geometry[geometry]];
-    const Eigen::Vector4d& plane = part.planes[primitive];
+    const Eigen::Vector4d& plane = part.world_planes[primitive];
     const Eigen::Vector3d n = plane.head<3>();
-    const Eigen::Vector3d o = part.R_part_world * ray.origin + part.t_part_world;
-    const Eigen::Vector3d d = part.R_part_world * ray.direction;
-    const double denominator = n.dot(d);
+    const double denominator = n.dot(ray.direction);
     if (denominator == 0.0) return;  // Embree's float test hit an edge-on triangle; keep miss
-    const double t = (plane.w() - n.dot(o)) / denominator;
+    const double t = (plane.w() - n.dot(ray.origin)) / denominator;
     hit.t = t;
     hit.point = ray.origin + t * ray.direction;
-    hit.normal = part.R_world_part * n;
+    hit.normal = n;
     hit.reflectance = part.reflectance;
     hit.object = part.object;
   }
@@ -220,7 +219,6 @@ int Scene::AddPart(std::string name, TriangleMesh mesh, const Eigen::Isometry3d&
   part->name = std::move(name);
   part->mesh = std::move(mesh);
   part->reflectance = material.reflectance;
-  SetPose(*part, T_world_part);
   part->planes.reserve(part->mesh.triangles.size());
   for (const Eigen::Vector3i& tri : part->mesh.triangles) {
     const Eigen::Vector3d a = part->mesh.vertices[tri[0]].cast<double>();
@@ -232,6 +230,7 @@ int Scene::AddPart(std::string name, TriangleMesh mesh, const Eigen::Isometry3d&
         n_raw.norm() > 0.0 ? Eigen::Vector3d(n_raw.normalized()) : Eigen::Vector3d::Zero();
     part->planes.emplace_back(n.x(), n.y(), n.z(), n.dot(a));
   }
+  SetPose(*part, T_world_part);
 
   RTCDevice device = SharedDevice();
   RTCGeometry geometry = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);

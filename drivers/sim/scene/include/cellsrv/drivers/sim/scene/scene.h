@@ -9,11 +9,12 @@
 // Ray casting: meshes go through Embree 3 (one flat BVH over the parts' world-space triangles,
 // SAH build, watertight "robust" mode, 16-ray packets); the table and the balls are intersected
 // analytically. Embree finds which triangle a ray hits, in float; the hit point is then
-// recomputed in double from that triangle's plane (in the part frame), so measured points carry
-// no float rounding (about 6e-5 mm at 1 m) and do not depend on the CPU's SIMD width.
+// recomputed in double from that triangle's plane (kept in the world frame at the part's current
+// pose, one cache line per hit), so measured points carry no float rounding (about 6e-5 mm at
+// 1 m) and do not depend on the CPU's SIMD width.
 // Why Embree and not an own BVH: the scanner needs about 20 million rays per second on one core
 // (10,000 profiles of 1,280 laser rays plus the shadow rays of the lit points); bench_sim_scanner
-// measures 10.7k profiles/s with Embree packets and 3.4k laser fans/s one ray per call,
+// measures 12.8k profiles/s with Embree packets and 3.6k laser fans/s one ray per call,
 // which is where a scalar own BVH would be expected. Why flat and not instanced: instancing
 // made moving a part free but every ray about 18% slower; parts move once per placement.
 //
