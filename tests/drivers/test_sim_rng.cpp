@@ -36,8 +36,8 @@ TEST(SimRngTest, NormalQuantileInvertsTheNormalCdfFromTheFarTailsToTheCentre) {
   }
   EXPECT_EQ(NormalQuantile(0.5), 0.0);
   EXPECT_NEAR(NormalQuantile(0.975), 1.959963984540054, 1e-15);
-  // Symmetric and increasing.
-  EXPECT_EQ(NormalQuantile(0.3), -NormalQuantile(0.7));
+  // Symmetric (0.25 and 0.75 are exact mirror images) and increasing.
+  EXPECT_EQ(NormalQuantile(0.25), -NormalQuantile(0.75));
   double previous = -INFINITY;
   for (int i = 1; i < 100000; ++i) {
     const double x = NormalQuantile(i / 100000.0);

@@ -1,10 +1,13 @@
 // Profiles per second of the simulated laser scanner against a 200,000-triangle part, on one
 // core, occlusion (shadow) rays included. The acceptance bar is 10,000 profiles/s of 1,280
 // points. Peer in the same run: the same laser fan cast one ray per call (Scene::CastRay), no
-// shadow rays, to show what the 16-ray packets buy.
+// shadow rays, to show what the 16-ray packets buy; it reports `peer_over_ours`, its time per
+// fan over our time per 1,280-point profile (shadow rays and noise included; higher is better
+// for us).
 
 #include <benchmark/benchmark.h>
 
+#include <chrono>
 #include <cmath>
 #include <vector>
 
@@ -47,6 +50,14 @@ Setup& SharedSetup() {
   return setup;
 }
 
+using Clock = std::chrono::steady_clock;
+
+// Mean wall seconds per profile of the last BM_ScannerProfile/1280 run, for the peer's ratio.
+double& OurSecondsPer1280Profile() {
+  static double seconds = 0.0;
+  return seconds;
+}
+
 void BM_ScannerProfile(benchmark::State& state) {
   Setup& setup = SharedSetup();
   LaserScannerSettings settings;
@@ -54,11 +65,16 @@ void BM_ScannerProfile(benchmark::State& state) {
   const LaserScannerModel scanner(setup.scene, settings);
   Profile profile;
   std::size_t k = 0, valid = 0;
+  const auto start = Clock::now();
   for (auto _ : state) {
     scanner.Measure(setup.LaserPose(k), k + 1, profile);
     valid += profile.num_valid();
     ++k;
     benchmark::DoNotOptimize(profile.points_mm.data());
+  }
+  if (settings.points_per_profile == 1280 && k > 0) {
+    OurSecondsPer1280Profile() =
+        std::chrono::duration<double>(Clock::now() - start).count() / static_cast<double>(k);
   }
   state.counters["profiles_per_s"] =
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
@@ -74,6 +90,7 @@ void BM_SingleRayFan(benchmark::State& state) {
   LaserScannerSettings settings;
   const LaserScannerModel scanner(setup.scene, settings);
   std::size_t k = 0;
+  const auto start = Clock::now();
   for (auto _ : state) {
     const Eigen::Isometry3d T = setup.LaserPose(k++);
     for (int i = 0; i < settings.points_per_profile; ++i) {
@@ -86,6 +103,11 @@ void BM_SingleRayFan(benchmark::State& state) {
   }
   state.counters["fans_per_s"] =
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  if (k > 0 && OurSecondsPer1280Profile() > 0.0) {
+    const double peer_s =
+        std::chrono::duration<double>(Clock::now() - start).count() / static_cast<double>(k);
+    state.counters["peer_over_ours"] = peer_s / OurSecondsPer1280Profile();
+  }
 }
 BENCHMARK(BM_SingleRayFan)->Unit(benchmark::kMicrosecond);
 

@@ -65,12 +65,13 @@ class Rng {
 };
 
 namespace internal {
-// Horner's rule; coefficients from the highest power down.
-template <std::size_t N>
-constexpr double Polynomial(const std::array<double, N>& c, double x) {
-  double y = c[0];
-  for (std::size_t i = 1; i < N; ++i) y = y * x + c[i];
-  return y;
+// A degree-7 polynomial, coefficients from the highest power down, by Estrin's scheme: three
+// dependent multiply-adds deep instead of Horner's seven.
+constexpr double Polynomial(const std::array<double, 8>& c, double x) {
+  const double x2 = x * x;
+  const double x4 = x2 * x2;
+  return ((c[0] * x + c[1]) * x2 + (c[2] * x + c[3])) * x4 +
+         ((c[4] * x + c[5]) * x2 + (c[6] * x + c[7]));
 }
 }  // namespace internal
 
