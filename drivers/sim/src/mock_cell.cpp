@@ -166,6 +166,16 @@ void ReadPose(TableReader& table, Eigen::Isometry3d& T) {
   T = pose.ToIsometry();
 }
 
+// A [...mounting] table: the nominal drawing, the size of the seeded error and its seed.
+void ReadMounting(TableReader mount, Pose& nominal, MountingError& error,
+                  std::optional<std::uint64_t>& seed) {
+  ReadPose(mount, nominal);
+  mount.Double("rotation_error_deg", error.rotation_error_rad, kDeg);
+  mount.Double("translation_error_mm", error.translation_error_mm);
+  mount.OptionalUint("seed", seed);
+  mount.Finish();
+}
+
 void ReadRobot(TableReader robot, MockCellConfig& config) {
   SimRobotSettings& s = config.robot;
   robot.String("id", s.id);
@@ -177,14 +187,8 @@ void ReadRobot(TableReader robot, MockCellConfig& config) {
   }
   {
     TableReader tool = robot.Sub("physical_tool");
-    {
-      TableReader mount = tool.Sub("mounting");
-      ReadPose(mount, config.nominal_T_wrist_tool);
-      mount.Double("rotation_error_deg", config.tool_mounting_error.rotation_error_rad, kDeg);
-      mount.Double("translation_error_mm", config.tool_mounting_error.translation_error_mm);
-      mount.OptionalUint("seed", config.tool_mounting_seed);
-      mount.Finish();
-    }
+    ReadMounting(tool.Sub("mounting"), config.nominal_T_wrist_tool, config.tool_mounting_error,
+                 config.tool_mounting_seed);
     tool.Double("shaft_radius_mm", config.tool.shaft_radius_mm);
     tool.Double("shaft_length_mm", config.tool.shaft_length_mm);
     tool.Double("cone_length_mm", config.tool.cone_length_mm);
@@ -341,14 +345,7 @@ void ReadScanner(TableReader t, MockScannerConfig& s) {
   t.Uint("buffer_capacity", capacity);
   s.settings.buffer_capacity = static_cast<std::size_t>(capacity);
   t.OptionalUint("seed", s.seed);
-  {
-    TableReader mount = t.Sub("mounting");
-    ReadPose(mount, s.nominal_T_wrist_laser);
-    mount.Double("rotation_error_deg", s.mounting_error.rotation_error_rad, kDeg);
-    mount.Double("translation_error_mm", s.mounting_error.translation_error_mm);
-    mount.OptionalUint("seed", s.mounting_seed);
-    mount.Finish();
-  }
+  ReadMounting(t.Sub("mounting"), s.nominal_T_wrist_laser, s.mounting_error, s.mounting_seed);
   t.Finish();
   try {
     m.Validate();
