@@ -26,21 +26,20 @@ std::uint64_t Mix(std::uint64_t z) {
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
   return z ^ (z >> 31);
 }
+// The 64 random bits of draw k of a column.
+std::uint64_t DrawBits(std::uint64_t column_key, int k) {
+  return Mix(column_key + static_cast<std::uint64_t>(k) * 0xD1B54A32D192ED03ull);
+}
+// Uniform in [0, 1) with 53 random bits.
 double UniformDraw(std::uint64_t column_key, int k) {
-  return static_cast<double>(
-             Mix(column_key + static_cast<std::uint64_t>(k) * 0xD1B54A32D192ED03ull) >> 11) *
-         0x1.0p-53;
+  return static_cast<double>(DrawBits(column_key, k) >> 11) * 0x1.0p-53;
 }
 // A standard normal for draw k of a column by the inverse normal CDF (one uniform, and no log,
 // sqrt or trigonometry for 85% of the draws: 7% of the scanner's time saved against
-// Box-Muller). The uniform is kept strictly inside (0, 1).
+// Box-Muller). The uniform is (m + 1/2) / 2^52 for 52 random bits m: exact, and strictly inside
+// (0, 1), so the quantile is always finite.
 double NormalDraw(std::uint64_t column_key, int k) {
-  const double u =
-      (static_cast<double>(
-           Mix(column_key + static_cast<std::uint64_t>(k) * 0xD1B54A32D192ED03ull) >> 11) +
-       0.5) *
-      0x1.0p-53;
-  return NormalQuantile(u);
+  return NormalQuantile((static_cast<double>(DrawBits(column_key, k) >> 12) + 0.5) * 0x1.0p-52);
 }
 
 // Per-thread scratch so that Measure() is const, reentrant and allocation-free after warm-up.
