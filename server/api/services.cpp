@@ -81,6 +81,22 @@ steady_clock::time_point WaitDeadline(const cell::v1::WaitOperationRequest& requ
   return steady_clock::now() + timeout;
 }
 
+// Validates a stream request's `decimation` (0 to `max_decimation`; 0 and 1 send every item)
+// and `max_messages` (0: unlimited); returns the decimation to apply (>= 1).
+std::uint64_t StreamDecimation(int decimation, int max_decimation, int max_messages) {
+  if (decimation < 0 || decimation > max_decimation) {
+    throw Error(ErrorCode::kInvalidArgument, "INVALID_DECIMATION",
+                fmt::format("decimation must be 0 to {}, got {}", max_decimation, decimation),
+                "decimation");
+  }
+  if (max_messages < 0) {
+    throw Error(ErrorCode::kInvalidArgument, "INVALID_MAX_MESSAGES",
+                fmt::format("max_messages must not be negative, got {}", max_messages),
+                "max_messages");
+  }
+  return static_cast<std::uint64_t>(std::max(1, decimation));
+}
+
 }  // namespace
 
 grpc::Status CellServiceImpl::GetCellInfo(grpc::ServerContext*, const cell::v1::GetCellInfoRequest*,
@@ -132,17 +148,8 @@ grpc::Status CellServiceImpl::StreamRobotState(
     grpc::ServerContext* context, const cell::v1::StreamRobotStateRequest* request,
     grpc::ServerWriter<cell::v1::StreamRobotStateResponse>* writer) {
   return Handle("CellService.StreamRobotState", gate_, [&] {
-    if (request->decimation() < 0 || request->decimation() > 250) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_DECIMATION",
-                  fmt::format("decimation must be 0 to 250, got {}", request->decimation()),
-                  "decimation");
-    }
-    if (request->max_messages() < 0) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_MAX_MESSAGES",
-                  fmt::format("max_messages must not be negative, got {}", request->max_messages()),
-                  "max_messages");
-    }
-    const std::uint64_t decimation = std::max(1, request->decimation());
+    const std::uint64_t decimation =
+        StreamDecimation(request->decimation(), 250, request->max_messages());
     Robot& robot = cell_.robot();
     // Start with the latest cycle, then every cycle from the robot's history, so a slow
     // network write costs latency, not data (up to the history's 30 s).
@@ -277,17 +284,8 @@ grpc::Status CellServiceImpl::StreamProfiles(
     grpc::ServerContext* context, const cell::v1::StreamProfilesRequest* request,
     grpc::ServerWriter<cell::v1::StreamProfilesResponse>* writer) {
   return Handle("CellService.StreamProfiles", gate_, [&] {
-    if (request->decimation() < 0 || request->decimation() > 10000) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_DECIMATION",
-                  fmt::format("decimation must be 0 to 10000, got {}", request->decimation()),
-                  "decimation");
-    }
-    if (request->max_messages() < 0) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_MAX_MESSAGES",
-                  fmt::format("max_messages must not be negative, got {}", request->max_messages()),
-                  "max_messages");
-    }
-    const std::uint64_t decimation = std::max(1, request->decimation());
+    const std::uint64_t decimation =
+        StreamDecimation(request->decimation(), 10000, request->max_messages());
     ProfileScanner& scanner = cell_.hardware().scanner();
     // An operator view: polls the latest profile (in wall time, as StreamRobotState) and sends
     // each new one that passes the decimation; never consumes the scanner's buffer, so it does
