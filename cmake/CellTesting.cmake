@@ -27,3 +27,5 @@ function(cell_add_benchmark name)
   target_link_libraries(${name} PRIVATE ${arg_LIBS} benchmark::benchmark)
   set_property(GLOBAL APPEND PROPERTY CELL_BENCHMARKS ${name})
 endfunction()
+
+include(CellPytest)

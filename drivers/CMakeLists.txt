@@ -6,6 +6,6 @@ add_library(cellsrv_drivers STATIC
 cell_project_target(cellsrv_drivers)
 target_include_directories(cellsrv_drivers PUBLIC
   "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")
-target_link_libraries(cellsrv_drivers PUBLIC Eigen3::Eigen)
+target_link_libraries(cellsrv_drivers PUBLIC Eigen3::Eigen opencv_core)
 
 add_subdirectory(sim)

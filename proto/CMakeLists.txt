@@ -2,16 +2,21 @@
 # modules (messages + stubs) for the Python client, generated at build time with protoc.
 
 set(CELL_PROTOS
+  cell/v1/geometry.proto
   cell/v1/operation.proto
-  cell/v1/robot.proto
+  cell/v1/operations_service.proto
   cell/v1/cell_service.proto
+  cell/v1/robot_service.proto
+  cell/v1/sensor_service.proto
   cell/v1/sim_service.proto
   google/rpc/status.proto
   google/rpc/error_details.proto)
 # Files that define services and so get gRPC stubs (the others hold messages only).
 set(CELL_GRPC_PROTOS
-  cell/v1/operation.proto
+  cell/v1/operations_service.proto
   cell/v1/cell_service.proto
+  cell/v1/robot_service.proto
+  cell/v1/sensor_service.proto
   cell/v1/sim_service.proto)
 # Standard gRPC protos (Debian's grpc-proto): health (served by us) and reflection (for clients).
 set(GRPC_STD_PROTOS

@@ -1,6 +1,5 @@
 # cell-demo: the scripted sensor demo of `make demo` (clients/demo/demo.sh runs it).
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 add_executable(cell-demo cell_demo.cpp)
 cell_project_target(cell-demo)
-target_link_libraries(cell-demo PRIVATE cell_proto Eigen3::Eigen opencv_core opencv_imgproc
-  opencv_imgcodecs)
+target_link_libraries(cell-demo PRIVATE cell_proto cellctl_lease Eigen3::Eigen opencv_core
+  opencv_imgproc opencv_imgcodecs)

@@ -13,10 +13,14 @@
 // and the true laser/tool mountings tell the script where the edge, the ball and the camera
 // area are. The pictures show what the sensors measured, nothing from the truth.
 //
+// It holds the cell's control lease (client name "cell-demo") for the whole run: its moves and
+// scanner commands need it, and the server stops the robot when it ends.
+//
 //   cell-demo --address HOST:PORT --out DIR
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -30,8 +34,11 @@
 #include <opencv2/imgproc.hpp>
 
 #include "cell/v1/cell_service.grpc.pb.h"
-#include "cell/v1/operation.grpc.pb.h"
+#include "cell/v1/operations_service.grpc.pb.h"
+#include "cell/v1/robot_service.grpc.pb.h"
+#include "cell/v1/sensor_service.grpc.pb.h"
 #include "cell/v1/sim_service.grpc.pb.h"
+#include "lease_keeper.h"
 
 namespace {
 
@@ -47,6 +54,10 @@ struct Failure : std::runtime_error {
 void Check(const grpc::Status& status, const std::string& what) {
   if (!status.ok()) throw Failure(what + ": " + status.error_message());
 }
+
+// The demo's moves and scanner commands need the cell's control lease.
+constexpr char kClientName[] = "cell-demo";
+constexpr std::chrono::seconds kLeaseGrantTimeout{10};
 
 Eigen::Isometry3d FromWire(const v1::Pose& p) {
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
@@ -78,12 +89,18 @@ class Demo {
   Demo(const std::string& address, std::filesystem::path out)
       : channel_(grpc::CreateChannel(address, grpc::InsecureChannelCredentials())),
         cell_(v1::CellService::NewStub(channel_)),
+        robot_(v1::RobotService::NewStub(channel_)),
+        sensor_(v1::SensorService::NewStub(channel_)),
         ops_(v1::OperationsService::NewStub(channel_)),
         sim_(v1::SimService::NewStub(channel_)),
         out_(std::move(out)) {}
 
   void Run() {
     std::filesystem::create_directories(out_);
+    // Held for the whole run: when it ends the server stops the robot.
+    grpc::Status lease_status;
+    lease_ = cellctl::LeaseKeeper::Acquire(*cell_, kClientName, kLeaseGrantTimeout, lease_status);
+    Check(lease_status, "KeepControl");
     {
       grpc::ClientContext context;
       Check(sim_->GetSensorTruth(&context, {}, &truth_), "GetSensorTruth");
@@ -95,7 +112,8 @@ class Demo {
       v1::SetToolRequest request;
       *request.mutable_wrist_tool_pose() = ToWire(Eigen::Isometry3d::Identity());
       v1::SetToolResponse response;
-      Check(cell_->SetTool(&context, request, &response), "SetTool");
+      lease_->Attach(context);
+      Check(robot_->SetTool(&context, request, &response), "SetTool");
     }
 
     // --- The edge: a straight sweep along the feature curve's tangent at a quarter of its
@@ -141,6 +159,7 @@ class Demo {
     T_world_wrist.translation() = area - T_world_wrist.linear() * T_wrist_tool.translation();
     MoveTo(T_world_wrist, false, 0.0);
     for (const char* id : {"tool_a", "tool_b", "overhead"}) Snapshot(id);
+    Check(lease_->Release(), "the control lease");
   }
 
  private:
@@ -165,7 +184,8 @@ class Demo {
     v1::MoveToResponse response;
     {
       grpc::ClientContext context;
-      Check(cell_->MoveTo(&context, request, &response), "MoveTo");
+      lease_->Attach(context);
+      Check(robot_->MoveTo(&context, request, &response), "MoveTo");
     }
     grpc::ClientContext context;
     v1::WaitOperationRequest wait;
@@ -192,11 +212,12 @@ class Demo {
       v1::StartProfileScannerRequest request;
       request.set_rate_hz(100.0);
       v1::StartProfileScannerResponse response;
-      Check(cell_->StartProfileScanner(&context, request, &response), "StartProfileScanner");
+      lease_->Attach(context);
+      Check(sensor_->StartProfileScanner(&context, request, &response), "StartProfileScanner");
     }
     std::vector<v1::Profile> profiles;
     grpc::ClientContext stream_context;
-    auto reader = cell_->StreamProfiles(&stream_context, v1::StreamProfilesRequest());
+    auto reader = sensor_->StreamProfiles(&stream_context, v1::StreamProfilesRequest());
     std::thread collector([&] {
       v1::StreamProfilesResponse message;
       while (reader->Read(&message)) profiles.push_back(message.profile());
@@ -213,7 +234,8 @@ class Demo {
     (void)reader->Finish();
     grpc::ClientContext context;
     v1::StopProfileScannerResponse response;
-    Check(cell_->StopProfileScanner(&context, {}, &response), "StopProfileScanner");
+    lease_->Attach(context);
+    Check(sensor_->StopProfileScanner(&context, {}, &response), "StopProfileScanner");
     if (profiles.empty()) throw Failure("the sweep produced no profiles");
     return profiles;
   }
@@ -330,7 +352,7 @@ class Demo {
     v1::GetCameraImageRequest request;
     request.set_camera_id(id);
     v1::GetCameraImageResponse response;
-    Check(cell_->GetCameraImage(&context, request, &response), "GetCameraImage " + id);
+    Check(sensor_->GetCameraImage(&context, request, &response), "GetCameraImage " + id);
     const std::vector<unsigned char> bytes(response.png_data().begin(), response.png_data().end());
     const cv::Mat image = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
     if (image.empty()) throw Failure("camera " + id + ": not a PNG");
@@ -346,8 +368,11 @@ class Demo {
 
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::CellService::Stub> cell_;
+  std::unique_ptr<v1::RobotService::Stub> robot_;
+  std::unique_ptr<v1::SensorService::Stub> sensor_;
   std::unique_ptr<v1::OperationsService::Stub> ops_;
   std::unique_ptr<v1::SimService::Stub> sim_;
+  std::unique_ptr<cellctl::LeaseKeeper> lease_;
   std::filesystem::path out_;
   v1::GetSensorTruthResponse truth_;
   Eigen::Isometry3d T_world_base_ = Eigen::Isometry3d::Identity();

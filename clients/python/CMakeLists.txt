@@ -10,8 +10,3 @@ add_custom_target(cell_python_client ALL
   COMMENT "Checking that the Python client imports"
   VERBATIM)
 add_dependencies(cell_python_client cell_proto_python)
-
-if(CELL_BUILD_TESTS)
-  include("${CMAKE_CURRENT_SOURCE_DIR}/cmake/CellPytest.cmake")
-  cell_add_pytest(python_cellclient "${CMAKE_CURRENT_SOURCE_DIR}/tests/test_cellclient.py")
-endif()

@@ -1,19 +1,10 @@
-# Tests and benchmark of drivers/ and the mock cell's simulated arm (drivers/sim). Each test file
-# is its own GoogleTest executable; all use the mock cell's ground truth (SimRobot::Truth()).
-set(mock_cell_toml "${CMAKE_CURRENT_SOURCE_DIR}/../../deploy/mock-cell.toml")
-
-foreach(name sim_kinematics sim_accuracy sim_motion sim_latch sim_determinism sim_config
-        sim_clock sim_rng)
-  cell_add_test(test_${name}
-    SOURCES test_${name}.cpp
-    LIBS cellsrv_drivers_sim
-    PROPERTIES TIMEOUT 120 LABELS drivers)
-  target_compile_definitions(test_${name} PRIVATE CELL_MOCK_CELL_TOML="${mock_cell_toml}")
-endforeach()
-
-cell_add_benchmark(bench_sim_robot
-  SOURCES bench_sim_robot.cpp
-  LIBS cellsrv_drivers_sim)
-if(TARGET bench_sim_robot)
-  target_compile_definitions(bench_sim_robot PRIVATE CELL_MOCK_CELL_TOML="${mock_cell_toml}")
-endif()
+# Tests of drivers/: the hardware vocabulary and interfaces (here), the mock cell's simulated arm
+# (sim/) and its scene, sensors and the whole mock cell (sim/scene/).
+#
+# test_drivers_headers links cellsrv_drivers alone, so it fails to build if a public header of
+# drivers/include needs something the target does not carry (OpenCV for camera.h).
+cell_add_test(test_drivers_headers
+  SOURCES test_drivers_headers.cpp
+  LIBS cellsrv_drivers
+  PROPERTIES LABELS drivers)
+add_subdirectory(sim)

@@ -3,22 +3,28 @@
 // What the in-process API tests against the mock cell share: a Cell with the mock hardware and
 // an in-memory database, its ApiServer, stubs on an in-process channel, and small helpers.
 
+#include <atomic>
 #include <memory>
 #include <string>
+#include <thread>
 #include <utility>
 
 #include <gtest/gtest.h>
 #include <Eigen/Geometry>
 
 #include "cell/v1/cell_service.grpc.pb.h"
-#include "cell/v1/operation.grpc.pb.h"
+#include "cell/v1/operations_service.grpc.pb.h"
+#include "cell/v1/robot_service.grpc.pb.h"
+#include "cell/v1/sensor_service.grpc.pb.h"
 #include "cell/v1/sim_service.grpc.pb.h"
+#include "cellsrv/api/convert_geometry.h"
+#include "cellsrv/api/server.h"
 #include "cellsrv/drivers/sim/mock_cell.h"
+#include "cellsrv/mock/mock_hardware.h"
+#include "cellsrv/mock/sim_service.h"
 #include "cellsrv/storage/database.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
-#include "server/api/convert.h"
-#include "server/api/server.h"
 
 namespace cellsrv::api::testing {
 
@@ -33,7 +39,66 @@ inline std::pair<std::string, std::string> ReasonAndField(const grpc::Status& st
   return {info.reason(), field == info.metadata().end() ? "" : field->second};
 }
 
-/// Wire pose <-> transform through the server's own conversion (server/api/convert.h).
+/// Holds the cell's control lease over a channel: KeepControl with a heartbeat every 20 ms on a
+/// thread of its own, until destroyed (then the stream ends, as a client that goes away).
+class TestLease {
+ public:
+  TestLease(const std::shared_ptr<grpc::Channel>& channel, const std::string& client_name)
+      : stub_(cell::v1::CellService::NewStub(channel)) {
+    stream_ = stub_->KeepControl(&context_);
+    cell::v1::KeepControlRequest first;
+    first.set_client_name(client_name);
+    cell::v1::KeepControlResponse granted;
+    if (stream_->Write(first) && stream_->Read(&granted)) lease_id_ = granted.lease_id();
+    if (lease_id_.empty()) {
+      stream_->WritesDone();
+      status_ = stream_->Finish();
+      return;
+    }
+    heartbeat_ = std::thread([this] {
+      cell::v1::KeepControlRequest beat;
+      cell::v1::KeepControlResponse ack;
+      while (!stop_) {
+        if (!stream_->Write(beat) || !stream_->Read(&ack)) break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+    });
+  }
+  ~TestLease() { End(); }
+
+  /// Ends the stream (the server ends the lease: the deadman).
+  void End() {
+    if (finished_) return;
+    finished_ = true;
+    if (lease_id_.empty()) return;
+    stop_ = true;
+    if (heartbeat_.joinable()) heartbeat_.join();
+    stream_->WritesDone();
+    status_ = stream_->Finish();
+  }
+
+  /// Empty when the lease was refused (see status()).
+  const std::string& lease_id() const { return lease_id_; }
+  const grpc::Status& status() const { return status_; }
+  /// Adds the lease id to a call's metadata.
+  void Apply(grpc::ClientContext& context) const {
+    context.AddMetadata("cell-lease-id", lease_id_);
+  }
+
+ private:
+  std::unique_ptr<cell::v1::CellService::Stub> stub_;
+  grpc::ClientContext context_;
+  std::unique_ptr<grpc::ClientReaderWriter<cell::v1::KeepControlRequest,
+                                           cell::v1::KeepControlResponse>>
+      stream_;
+  std::string lease_id_;
+  grpc::Status status_;
+  std::atomic<bool> stop_{false};
+  bool finished_ = false;
+  std::thread heartbeat_;
+};
+
+/// Wire pose <-> transform through the server's own conversion (convert_geometry.h).
 inline Eigen::Isometry3d FromWire(const cell::v1::Pose& pose) {
   return FromProto(pose, "pose").ToIsometry();
 }
@@ -49,26 +114,43 @@ class MockCellApiTest : public ::testing::Test {
     sim::MockCellConfig config;
     config.seed = seed_;
     config.real_time_factor = real_time_factor_;
-    cell_ = std::make_unique<Cell>(Cell::Options{}, storage::Database::Open(":memory:"),
-                                   MakeMockHardware(config));
-    server_ = std::make_unique<ApiServer>(*cell_, "127.0.0.1:0");
-    auto channel = server_->InProcessChannel();
-    cell_stub_ = cell::v1::CellService::NewStub(channel);
-    ops_stub_ = cell::v1::OperationsService::NewStub(channel);
-    sim_stub_ = cell::v1::SimService::NewStub(channel);
+    auto hardware = std::make_unique<MockHardware>(config);
+    mock_ = &hardware->mock();
+    cell_ = std::make_unique<Cell>(options_, storage::Database::Open(":memory:"),
+                                   std::move(hardware));
+    server_ = std::make_unique<ApiServer>(*cell_, "127.0.0.1:0",
+                                          std::vector{SimServiceFactory(*mock_)});
+    channel_ = server_->InProcessChannel();
+    cell_stub_ = cell::v1::CellService::NewStub(channel_);
+    robot_stub_ = cell::v1::RobotService::NewStub(channel_);
+    sensor_stub_ = cell::v1::SensorService::NewStub(channel_);
+    ops_stub_ = cell::v1::OperationsService::NewStub(channel_);
+    sim_stub_ = cell::v1::SimService::NewStub(channel_);
+    lease_ = std::make_unique<TestLease>(channel_, "test");
+    ASSERT_FALSE(lease_->lease_id().empty()) << lease_->status().error_message();
   }
   void TearDown() override {
+    lease_.reset();
     server_.reset();
     cell_.reset();
   }
 
+  /// Adds the fixture's lease to a call.
+  void Lease(grpc::ClientContext& context) const { lease_->Apply(context); }
+
   std::uint64_t seed_;
   double real_time_factor_;
+  Cell::Options options_;
+  sim::MockCell* mock_ = nullptr;
   std::unique_ptr<Cell> cell_;
   std::unique_ptr<ApiServer> server_;
+  std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<cell::v1::CellService::Stub> cell_stub_;
+  std::unique_ptr<cell::v1::RobotService::Stub> robot_stub_;
+  std::unique_ptr<cell::v1::SensorService::Stub> sensor_stub_;
   std::unique_ptr<cell::v1::OperationsService::Stub> ops_stub_;
   std::unique_ptr<cell::v1::SimService::Stub> sim_stub_;
+  std::unique_ptr<TestLease> lease_;
 };
 
 }  // namespace cellsrv::api::testing

@@ -3,7 +3,7 @@
 Quick start::
 
     from cellclient import CellClient, CellError, unpack_response
-    from cell.v1 import cell_service_pb2
+    from cell.v1 import cell_service_pb2, robot_service_pb2
 
     with CellClient("127.0.0.1:50051") as cell:
         print(cell.get_cell_info().server_version)
@@ -11,18 +11,37 @@ Quick start::
         result = unpack_response(op, cell_service_pb2.BackupDatabaseResult)
         print(result.path, result.size_bytes)
 
+        with cell.lease("my-script"):          # the control lease, for commands
+            op = cell.move_to(joints_deg=[0, 20, 100, 0, 60, 0])
+            op = cell.wait_operation(op.name)  # inside the block: the lease must outlive it
+            print(unpack_response(op, robot_service_pb2.MoveToResult).position_error_mm)
+
 The generated modules (``cell.v1.*_pb2``, ``google.rpc.*_pb2``, ``grpc_std.*``) come from the
 CMake target ``cell_proto_python``; put ``<build>/python`` on ``PYTHONPATH``.
 """
 
-from .client import DEFAULT_ADDRESS, CellClient, unpack_response
+from .client import (
+    DEFAULT_ADDRESS,
+    CellClient,
+    Stream,
+    default_client_name,
+    make_pose,
+    unpack_response,
+)
 from .errors import STATUS_DETAILS_KEY, CellError, status_code_from_number
+from .lease import LEASE_DETACH_METADATA, LEASE_ID_METADATA, Lease
 
 __all__ = [
     "DEFAULT_ADDRESS",
+    "LEASE_DETACH_METADATA",
+    "LEASE_ID_METADATA",
     "STATUS_DETAILS_KEY",
     "CellClient",
     "CellError",
+    "Lease",
+    "Stream",
+    "default_client_name",
+    "make_pose",
     "status_code_from_number",
     "unpack_response",
 ]

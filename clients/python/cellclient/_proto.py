@@ -8,7 +8,20 @@ This module is the one place that imports them, so a missing build gives one cle
 from __future__ import annotations
 
 try:
-    from cell.v1 import cell_service_pb2, cell_service_pb2_grpc, operation_pb2, operation_pb2_grpc
+    from cell.v1 import (
+        cell_service_pb2,
+        cell_service_pb2_grpc,
+        geometry_pb2,
+        operation_pb2,
+        operations_service_pb2,
+        operations_service_pb2_grpc,
+        robot_service_pb2,
+        robot_service_pb2_grpc,
+        sensor_service_pb2,
+        sensor_service_pb2_grpc,
+        sim_service_pb2,
+        sim_service_pb2_grpc,
+    )
     from google.rpc import error_details_pb2, status_pb2
     from grpc_std.health.v1 import health_pb2, health_pb2_grpc
 except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -22,9 +35,17 @@ __all__ = [
     "cell_service_pb2",
     "cell_service_pb2_grpc",
     "error_details_pb2",
+    "geometry_pb2",
     "health_pb2",
     "health_pb2_grpc",
     "operation_pb2",
-    "operation_pb2_grpc",
+    "operations_service_pb2",
+    "operations_service_pb2_grpc",
+    "robot_service_pb2",
+    "robot_service_pb2_grpc",
+    "sensor_service_pb2",
+    "sensor_service_pb2_grpc",
+    "sim_service_pb2",
+    "sim_service_pb2_grpc",
     "status_pb2",
 ]

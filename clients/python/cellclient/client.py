@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from typing import Any, Callable, Iterator, List, Optional, Type, TypeVar
+import socket
+from typing import (
+    Any, Callable, Generic, Iterator, List, Optional, Sequence, Type, TypeVar, Union)
 
 import grpc
 from google.protobuf import duration_pb2
@@ -12,15 +15,27 @@ from google.protobuf.message import Message
 from ._proto import (
     cell_service_pb2,
     cell_service_pb2_grpc,
+    geometry_pb2,
     health_pb2,
     health_pb2_grpc,
     operation_pb2,
-    operation_pb2_grpc,
+    operations_service_pb2,
+    operations_service_pb2_grpc,
+    robot_service_pb2,
+    robot_service_pb2_grpc,
+    sensor_service_pb2,
+    sensor_service_pb2_grpc,
+    sim_service_pb2,
+    sim_service_pb2_grpc,
 )
 from .errors import CellError
+from .lease import LEASE_DETACH_METADATA, LEASE_ID_METADATA, Lease
 
 #: Address used when none is given; the server's default listen address.
 DEFAULT_ADDRESS = "127.0.0.1:50051"
+
+#: A pose as a message or as the 7 numbers x, y, z [mm], qw, qx, qy, qz.
+PoseLike = Union["geometry_pb2.Pose", Sequence[float]]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 _M = TypeVar("_M", bound=Message)
@@ -66,21 +81,114 @@ def unpack_response(operation: "operation_pb2.Operation", message_type: Type[_M]
     return result
 
 
+def make_pose(
+    x_mm: float, y_mm: float, z_mm: float,
+    qw: float = 1.0, qx: float = 0.0, qy: float = 0.0, qz: float = 0.0,
+) -> "geometry_pb2.Pose":
+    """A ``cell.v1.Pose`` from a position [mm] and a unit quaternion (w, x, y, z)."""
+    return geometry_pb2.Pose(
+        position=geometry_pb2.Vector3Mm(x_mm=x_mm, y_mm=y_mm, z_mm=z_mm),
+        orientation=geometry_pb2.Quaternion(w=qw, x=qx, y=qy, z=qz))
+
+
+def _pose(value: PoseLike, name: str) -> "geometry_pb2.Pose":
+    if isinstance(value, geometry_pb2.Pose):
+        return value
+    numbers = list(value)
+    if len(numbers) != 7:
+        raise ValueError(f"{name} needs 7 numbers (x, y, z, qw, qx, qy, qz), got {numbers}")
+    return make_pose(*numbers)
+
+
+def _enum(enum_type: Any, prefix: str, value: Union[int, str]) -> int:
+    """An enum value from its number or its name, with or without ``prefix``
+    (``"LATENCY_SPIKE"`` and ``"ROBOT_FAULT_LATENCY_SPIKE"`` alike)."""
+    if isinstance(value, int):
+        return value
+    name = value.upper()
+    if not name.startswith(prefix):
+        name = prefix + name
+    try:
+        return int(enum_type.Value(name))
+    except ValueError:
+        raise ValueError(
+            f"{value!r} is not one of {', '.join(enum_type.keys())}") from None
+
+
+def _duration(seconds: float) -> "duration_pb2.Duration":
+    duration = duration_pb2.Duration()
+    duration.FromMilliseconds(int(round(seconds * 1000)))
+    return duration
+
+
+def default_client_name() -> str:
+    """``"cellclient@<hostname>"``: the lease holder's name when none is given."""
+    return f"cellclient@{socket.gethostname()}"
+
+
+class Stream(Generic[_M]):
+    """A server stream as an iterator: ``for message in stream: ...``.
+
+    The call starts when the stream is created (so that, e.g., a ``StreamScan`` is open before
+    the scan it should record starts), not at the first ``next()``. Iteration ends when the
+    server ends the stream; a failure raises :class:`CellError`. ``cancel()`` (or leaving a
+    ``with`` block, or garbage collection) cancels the call; iteration then just ends.
+    """
+
+    def __init__(self, call: Any) -> None:
+        self._call = call
+        self._cancelled = False
+
+    def __iter__(self) -> "Stream[_M]":
+        return self
+
+    def __next__(self) -> _M:
+        try:
+            return next(self._call)
+        except grpc.RpcError as exc:
+            if self._cancelled and exc.code() == grpc.StatusCode.CANCELLED:
+                raise StopIteration from None
+            raise CellError.from_rpc_error(exc) from None
+
+    def cancel(self) -> None:
+        """Cancels the call (no-op once it has ended)."""
+        self._cancelled = True
+        self._call.cancel()
+
+    close = cancel
+
+    def __enter__(self) -> "Stream[_M]":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.cancel()
+
+    def __del__(self) -> None:
+        try:
+            self._call.cancel()
+        except Exception:  # interpreter shutdown
+            pass
+
+
 class CellClient:
     """Client of one cell server.
 
-    Every method returns the generated protobuf message of the answer (``CellInfo``,
-    ``CellState``, ``Operation``, ...) and raises :class:`CellError` when the call fails.
+    Every method returns the generated protobuf message of the answer and raises
+    :class:`CellError` when the call fails. A method returns the response's one payload
+    (``CellInfo``, ``Operation``, ``RobotState`` ...) when the response has one field, else
+    the whole response (``GetRobotStateResponse``, ``StopResponse`` ...).
 
-    Use it as a context manager so that the channel is closed::
+    Commands that move the robot or change a device need the control lease: hold it with
+    :meth:`lease`, and every such command made through this client meanwhile carries it::
 
-        with CellClient("127.0.0.1:50051") as cell:
-            print(cell.get_cell_info().server_version)
+        with CellClient("127.0.0.1:50051") as cell, cell.lease("my-script"):
+            op = cell.move_to(joints_deg=[0, 20, 100, 0, 60, 0])
+            cell.wait_operation(op.name)
 
     Args:
         address: ``host:port`` of the server.
-        timeout_s: Deadline of each unary call in seconds. Waiting calls add their own wait
-            time on top of it.
+        timeout_s: Deadline of each unary call in seconds (and of the wait for a lease
+            grant). Waiting calls add their own wait time on top of it.
     """
 
     def __init__(self, address: str = DEFAULT_ADDRESS, timeout_s: float = 10.0) -> None:
@@ -90,13 +198,20 @@ class CellClient:
         self.timeout_s = timeout_s
         self._channel = grpc.insecure_channel(address)
         self._cell = cell_service_pb2_grpc.CellServiceStub(self._channel)
-        self._ops = operation_pb2_grpc.OperationsServiceStub(self._channel)
+        self._ops = operations_service_pb2_grpc.OperationsServiceStub(self._channel)
+        self._robot = robot_service_pb2_grpc.RobotServiceStub(self._channel)
+        self._sensor = sensor_service_pb2_grpc.SensorServiceStub(self._channel)
+        self._sim = sim_service_pb2_grpc.SimServiceStub(self._channel)
         self._health = health_pb2_grpc.HealthStub(self._channel)
+        self._lease: Optional[Lease] = None
 
     # -- lifetime -------------------------------------------------------------------------
 
     def close(self) -> None:
-        """Closes the channel; calls in progress are cancelled."""
+        """Releases a held lease and closes the channel; calls in progress are cancelled."""
+        if self._lease is not None:
+            self._lease.release()
+            self._lease = None
         self._channel.close()
 
     def __enter__(self) -> "CellClient":
@@ -108,6 +223,52 @@ class CellClient:
     def __repr__(self) -> str:
         return f"CellClient({self.address!r}, timeout_s={self.timeout_s})"
 
+    # -- the control lease ----------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def lease(self, client_name: Optional[str] = None) -> Iterator[Lease]:
+        """Holds the cell's control lease for the ``with`` block.
+
+        Heartbeats run on a thread; the commands made through this client meanwhile carry the
+        lease id (metadata ``cell-lease-id``). At the end the lease is released: the server
+        stops the robot and cancels operations started under it (not detached ones), so wait
+        for a move inside the block.
+
+        Args:
+            client_name: Who takes control; default :func:`default_client_name`.
+
+        Raises:
+            CellError: at the start, FAILED_PRECONDITION ``LEASE_HELD`` (the message names the
+                holder) or UNAVAILABLE; at the end of a block that raised nothing else, the
+                error that ended the lease early (:attr:`Lease.lost`), e.g. ``LEASE_EXPIRED``.
+            RuntimeError: this client already holds a lease.
+        """
+        if self._lease is not None:
+            raise RuntimeError(f"this client already holds the lease ({self._lease!r})")
+        lease = Lease(self._cell, client_name or default_client_name(), self.timeout_s)
+        self._lease = lease
+        try:
+            yield lease
+        finally:
+            self._lease = None
+            lost = lease.release()
+        if lost is not None:
+            raise lost
+
+    @property
+    def current_lease(self) -> Optional[Lease]:
+        """The lease held through :meth:`lease`, or None."""
+        return self._lease
+
+    def _command_metadata(self, detach: bool = False) -> tuple:
+        metadata = []
+        lease = self._lease
+        if lease is not None and lease.lease_id:
+            metadata.append((LEASE_ID_METADATA, lease.lease_id))
+        if detach:
+            metadata.append((LEASE_DETACH_METADATA, "true"))
+        return tuple(metadata)
+
     # -- CellService ----------------------------------------------------------------------
 
     @_translate_errors
@@ -118,7 +279,7 @@ class CellClient:
 
     @_translate_errors
     def get_cell_state(self) -> "cell_service_pb2.CellState":
-        """The cell's current mode, driver states and running operations."""
+        """The cell's mode, drivers, running operations, device holds and the lease."""
         request = cell_service_pb2.GetCellStateRequest()
         return self._cell.GetCellState(request, timeout=self.timeout_s).state
 
@@ -153,7 +314,7 @@ class CellClient:
     @_translate_errors
     def get_operation(self, name: str) -> "operation_pb2.Operation":
         """The latest state of the operation ``name`` (``"operations/{operation}"``)."""
-        request = operation_pb2.GetOperationRequest(name=name)
+        request = operations_service_pb2.GetOperationRequest(name=name)
         return self._ops.GetOperation(request, timeout=self.timeout_s).operation
 
     def iter_operations(
@@ -166,7 +327,7 @@ class CellClient:
                 ``kind = "backup_database"``, or both joined by ``AND``; empty yields all.
             page_size: Operations per request, 1 to 1000; 0 lets the server choose (100).
         """
-        request = operation_pb2.ListOperationsRequest(filter=filter, page_size=page_size)
+        request = operations_service_pb2.ListOperationsRequest(filter=filter, page_size=page_size)
         while True:
             try:
                 page = self._ops.ListOperations(request, timeout=self.timeout_s)
@@ -192,7 +353,7 @@ class CellClient:
 
         Cancelling a finished operation changes nothing.
         """
-        request = operation_pb2.CancelOperationRequest(name=name)
+        request = operations_service_pb2.CancelOperationRequest(name=name)
         return self._ops.CancelOperation(request, timeout=self.timeout_s).operation
 
     @_translate_errors
@@ -203,9 +364,8 @@ class CellClient:
         """
         if timeout_s < 0:
             raise ValueError(f"timeout_s must not be negative, got {timeout_s}")
-        timeout = duration_pb2.Duration()
-        timeout.FromMilliseconds(int(round(timeout_s * 1000)))
-        request = operation_pb2.WaitOperationRequest(name=name, timeout=timeout)
+        request = operations_service_pb2.WaitOperationRequest(
+            name=name, timeout=_duration(timeout_s))
         # The server waits up to timeout_s; the call's deadline leaves room for the answer.
         response = self._ops.WaitOperation(request, timeout=timeout_s + self.timeout_s)
         return response.operation
@@ -222,7 +382,7 @@ class CellClient:
             name: ``"operations/{operation}"``.
             timeout_s: Deadline of the whole stream; None (default) watches without one.
         """
-        request = operation_pb2.WatchOperationRequest(name=name)
+        request = operations_service_pb2.WatchOperationRequest(name=name)
         stream = self._ops.WatchOperation(request, timeout=timeout_s)
         try:
             for message in stream:
@@ -231,3 +391,277 @@ class CellClient:
             raise CellError.from_rpc_error(exc) from None
         finally:
             stream.cancel()  # no-op once the stream has ended
+
+    # -- RobotService ---------------------------------------------------------------------
+
+    @_translate_errors
+    def get_robot_state(self) -> "robot_service_pb2.GetRobotStateResponse":
+        """The latest controller cycle (``state``) and the arm's ``settle_time``."""
+        request = robot_service_pb2.GetRobotStateRequest()
+        return self._robot.GetRobotState(request, timeout=self.timeout_s)
+
+    def stream_robot_state(
+        self, decimation: int = 0, max_messages: int = 0, timeout_s: Optional[float] = None
+    ) -> "Stream[robot_service_pb2.StreamRobotStateResponse]":
+        """Every controller cycle's state (or every ``decimation``-th), without gaps.
+
+        Args:
+            decimation: 1 to 250; 0 means every cycle (250 Hz on the mock cell).
+            max_messages: Stop after this many; 0 streams until cancelled.
+            timeout_s: Deadline of the whole stream; None streams without one.
+        """
+        request = robot_service_pb2.StreamRobotStateRequest(
+            decimation=decimation, max_messages=max_messages)
+        return Stream(self._robot.StreamRobotState(request, timeout=timeout_s))
+
+    @_translate_errors
+    def move_to(
+        self,
+        joints_deg: Optional[Sequence[float]] = None,
+        base_tool_pose: Optional[PoseLike] = None,
+        linear: bool = False,
+        speed_fraction: float = 0.0,
+        speed_mm_per_s: float = 0.0,
+        detach: bool = False,
+    ) -> "operation_pb2.Operation":
+        """Starts a move to joints or a tool pose; returns the ``move_to`` operation.
+
+        Needs the lease. Exactly one of ``joints_deg`` (six joints [deg]) and
+        ``base_tool_pose`` (T_base_tool). ``linear`` moves the tool in a straight line (pose
+        targets only, at ``speed_mm_per_s``, 0 meaning 50); a joint move runs at
+        ``speed_fraction`` of each joint's maximum (0 meaning 0.25). ``detach`` keeps the move
+        running when the lease ends (where the server allows it). The finished operation's
+        response is a ``robot_service_pb2.MoveToResult``.
+        """
+        if (joints_deg is None) == (base_tool_pose is None):
+            raise ValueError("give exactly one of joints_deg and base_tool_pose")
+        request = robot_service_pb2.MoveToRequest(
+            kind=(robot_service_pb2.MOTION_KIND_LINEAR if linear
+                  else robot_service_pb2.MOTION_KIND_JOINT),
+            speed_fraction=speed_fraction,
+            speed_mm_per_s=speed_mm_per_s)
+        if joints_deg is not None:
+            request.joints.positions_deg.extend(joints_deg)
+        else:
+            request.base_tool_pose.CopyFrom(_pose(base_tool_pose, "base_tool_pose"))
+        return self._robot.MoveTo(
+            request, timeout=self.timeout_s, metadata=self._command_metadata(detach)).operation
+
+    @_translate_errors
+    def jog(
+        self,
+        frame: Union[int, str] = "BASE",
+        linear_mm_per_s: Sequence[float] = (0.0, 0.0, 0.0),
+        angular_deg_per_s: Sequence[float] = (0.0, 0.0, 0.0),
+        joint_speeds_deg_per_s: Optional[Sequence[float]] = None,
+        hold_ms: int = 0,
+    ) -> "robot_service_pb2.RobotState":
+        """Hold-to-run motion for ``hold_ms`` (0 means 200) unless refreshed; needs the lease.
+
+        ``frame`` is ``"BASE"``, ``"TOOL"`` (a twist: ``linear_mm_per_s`` and
+        ``angular_deg_per_s`` along the frame's axes) or ``"JOINT"``
+        (``joint_speeds_deg_per_s``). Returns the state when the jog was accepted.
+        """
+        request = robot_service_pb2.JogRequest(
+            frame=_enum(robot_service_pb2.JogFrame, "JOG_FRAME_", frame), hold_ms=hold_ms)
+        if joint_speeds_deg_per_s is not None:
+            request.joint_speeds_deg_per_s.extend(joint_speeds_deg_per_s)
+        else:
+            vx, vy, vz = linear_mm_per_s
+            wx, wy, wz = angular_deg_per_s
+            request.linear_velocity.CopyFrom(
+                geometry_pb2.LinearVelocity(x_mm_per_s=vx, y_mm_per_s=vy, z_mm_per_s=vz))
+            request.angular_velocity.CopyFrom(
+                geometry_pb2.AngularVelocity(x_deg_per_s=wx, y_deg_per_s=wy, z_deg_per_s=wz))
+        return self._robot.Jog(
+            request, timeout=self.timeout_s, metadata=self._command_metadata()).state
+
+    @_translate_errors
+    def stop(self) -> "robot_service_pb2.StopResponse":
+        """Controlled stop (category 2); cancels the motion operation. Never needs the lease."""
+        return self._robot.Stop(robot_service_pb2.StopRequest(), timeout=self.timeout_s)
+
+    @_translate_errors
+    def reset_protective_stop(self) -> "robot_service_pb2.RobotState":
+        """Leaves a protective stop once the robot is at rest; needs the lease."""
+        return self._robot.ResetProtectiveStop(
+            robot_service_pb2.ResetProtectiveStopRequest(), timeout=self.timeout_s,
+            metadata=self._command_metadata()).state
+
+    @_translate_errors
+    def set_tool(self, wrist_tool_pose: PoseLike) -> "robot_service_pb2.RobotState":
+        """Selects the active tool T_wrist_tool; needs the lease."""
+        request = robot_service_pb2.SetToolRequest(
+            wrist_tool_pose=_pose(wrist_tool_pose, "wrist_tool_pose"))
+        return self._robot.SetTool(
+            request, timeout=self.timeout_s, metadata=self._command_metadata()).state
+
+    # -- SensorService --------------------------------------------------------------------
+
+    @_translate_errors
+    def get_latest_profile(self) -> "sensor_service_pb2.GetLatestProfileResponse":
+        """The scanner's most recent ``profile`` and its ``mode``; NOT_FOUND (``NO_PROFILE``)
+        before the first exposure."""
+        request = sensor_service_pb2.GetLatestProfileRequest()
+        return self._sensor.GetLatestProfile(request, timeout=self.timeout_s)
+
+    def stream_profiles(
+        self, decimation: int = 0, max_messages: int = 0, timeout_s: Optional[float] = None
+    ) -> "Stream[sensor_service_pb2.StreamProfilesResponse]":
+        """Profiles for operator views (not lossless: see :meth:`stream_scan`)."""
+        request = sensor_service_pb2.StreamProfilesRequest(
+            decimation=decimation, max_messages=max_messages)
+        return Stream(self._sensor.StreamProfiles(request, timeout=timeout_s))
+
+    @_translate_errors
+    def start_profile_scanner(self, rate_hz: float) -> int:
+        """Starts the scanner free-running at ``rate_hz``; needs the lease. Returns the
+        ``sensor_service_pb2.ScannerMode`` after the call."""
+        request = sensor_service_pb2.StartProfileScannerRequest(rate_hz=rate_hz)
+        return self._sensor.StartProfileScanner(
+            request, timeout=self.timeout_s, metadata=self._command_metadata()).mode
+
+    @_translate_errors
+    def stop_profile_scanner(self) -> int:
+        """Stops free-running after the exposure in progress; needs the lease. Returns the
+        ``ScannerMode`` after the call."""
+        return self._sensor.StopProfileScanner(
+            sensor_service_pb2.StopProfileScannerRequest(), timeout=self.timeout_s,
+            metadata=self._command_metadata()).mode
+
+    @_translate_errors
+    def trigger_profile(
+        self, wait_for_pose: bool = False, pose_wait_s: float = 10.0
+    ) -> "sensor_service_pb2.TriggerProfileResponse":
+        """One stop-and-look exposure now (``profile``); with ``wait_for_pose`` also the pose
+        latched at it (``latched_pose``; it comes 0.2 to 1 s later, ``pose_wait_s`` is added to
+        the deadline for it). Needs the lease."""
+        request = sensor_service_pb2.TriggerProfileRequest(wait_for_pose=wait_for_pose)
+        timeout = self.timeout_s + (pose_wait_s if wait_for_pose else 0.0)
+        return self._sensor.TriggerProfile(
+            request, timeout=timeout, metadata=self._command_metadata())
+
+    def stream_scan(
+        self, max_messages: int = 0, timeout_s: Optional[float] = None
+    ) -> "Stream[sensor_service_pb2.StreamScanResponse]":
+        """The lossless data path: every profile from now on with its latched pose, in order.
+
+        Each message has the ``profile``, its ``latched_pose`` (T_base_wrist and the joints at
+        the exposure) or ``pose_missing``. The call starts at once, so open it before starting
+        the scanner or a :meth:`scan`. A reader that falls behind the server's buffer gets
+        RESOURCE_EXHAUSTED (``SCAN_READER_BEHIND``), never a gap.
+
+        Args:
+            max_messages: Stop after this many; 0 streams until cancelled.
+            timeout_s: Deadline of the whole stream; None streams without one.
+        """
+        request = sensor_service_pb2.StreamScanRequest(max_messages=max_messages)
+        return Stream(self._sensor.StreamScan(request, timeout=timeout_s))
+
+    @_translate_errors
+    def scan(
+        self,
+        base_tool_pose: PoseLike,
+        speed_mm_per_s: float = 0.0,
+        rate_hz: float = 0.0,
+        detach: bool = False,
+    ) -> "operation_pb2.Operation":
+        """A linear scan: scanner on at ``rate_hz`` (0: 200), the tool in a straight line to
+        ``base_tool_pose`` at ``speed_mm_per_s`` (0: 20), scanner off. Needs the lease; returns
+        the ``scan`` operation (response ``sensor_service_pb2.ScanResult``). Read its profiles
+        with :meth:`stream_scan`, opened before."""
+        request = sensor_service_pb2.ScanRequest(
+            base_tool_pose=_pose(base_tool_pose, "base_tool_pose"),
+            speed_mm_per_s=speed_mm_per_s, rate_hz=rate_hz)
+        return self._sensor.Scan(
+            request, timeout=self.timeout_s, metadata=self._command_metadata(detach)).operation
+
+    @_translate_errors
+    def get_camera_image(self, camera_id: str) -> "sensor_service_pb2.GetCameraImageResponse":
+        """One frame of the camera ``camera_id`` (``png_data``, size, time, sequence)."""
+        request = sensor_service_pb2.GetCameraImageRequest(camera_id=camera_id)
+        return self._sensor.GetCameraImage(request, timeout=self.timeout_s + 30.0)
+
+    # -- SimService (the mock cell only) --------------------------------------------------
+
+    @_translate_errors
+    def get_robot_truth(self) -> "sim_service_pb2.GetRobotTruthResponse":
+        """The simulated arm's true flange and tool pose beside the reported state."""
+        return self._sim.GetRobotTruth(
+            sim_service_pb2.GetRobotTruthRequest(), timeout=self.timeout_s)
+
+    @_translate_errors
+    def inject_robot_fault(
+        self,
+        fault: Union[int, str],
+        latency_ms: int = 0,
+        window_ms: int = 0,
+        reason: str = "",
+    ) -> "robot_service_pb2.RobotState":
+        """Injects a robot fault: ``"PROTECTIVE_STOP"`` (with ``reason``),
+        ``"EMERGENCY_STOP_PRESS"``, ``"EMERGENCY_STOP_RELEASE"``, ``"LINK_LOSS"``,
+        ``"LINK_RESTORE"`` or ``"LATENCY_SPIKE"`` (latched poses ``latency_ms`` late for
+        ``window_ms``). Returns the controller's state after it."""
+        request = sim_service_pb2.InjectRobotFaultRequest(
+            fault=_enum(sim_service_pb2.RobotFault, "ROBOT_FAULT_", fault),
+            latency_ms=latency_ms, window_ms=window_ms, reason=reason)
+        return self._sim.InjectRobotFault(request, timeout=self.timeout_s).state
+
+    @_translate_errors
+    def get_sim_clock(self) -> "sim_service_pb2.SimClock":
+        """The simulated clock: time, cycles, rate."""
+        return self._sim.GetSimClock(
+            sim_service_pb2.GetSimClockRequest(), timeout=self.timeout_s).clock
+
+    @_translate_errors
+    def set_sim_clock(
+        self, real_time_factor: float = 1.0, free_running: bool = False
+    ) -> "sim_service_pb2.SimClock":
+        """Sets the simulated clock's rate (0 pauses it) or lets it run ``free_running``."""
+        request = sim_service_pb2.SetSimClockRequest(
+            real_time_factor=real_time_factor, free_running=free_running)
+        return self._sim.SetSimClock(request, timeout=self.timeout_s).clock
+
+    @_translate_errors
+    def step_sim_clock(self, cycles: int) -> "sim_service_pb2.SimClock":
+        """Advances a paused clock by ``cycles`` controller cycles."""
+        request = sim_service_pb2.StepSimClockRequest(cycles=cycles)
+        return self._sim.StepSimClock(request, timeout=self.timeout_s + 60.0).clock
+
+    @_translate_errors
+    def get_sensor_truth(self) -> "sim_service_pb2.GetSensorTruthResponse":
+        """True mountings, camera poses and intrinsics, the part pose and the ball."""
+        return self._sim.GetSensorTruth(
+            sim_service_pb2.GetSensorTruthRequest(), timeout=self.timeout_s)
+
+    @_translate_errors
+    def get_feature_curve(self) -> "sim_service_pb2.GetFeatureCurveResponse":
+        """The placed part's true feature curve(s), in the part frame and the world."""
+        return self._sim.GetFeatureCurve(
+            sim_service_pb2.GetFeatureCurveRequest(), timeout=self.timeout_s)
+
+    @_translate_errors
+    def place_part(
+        self, world_part_pose: Optional[PoseLike] = None, random_seed: Optional[int] = None
+    ) -> "geometry_pb2.Pose":
+        """Puts the part at ``world_part_pose`` or at a seeded random pose; returns
+        T_world_part."""
+        if (world_part_pose is None) == (random_seed is None):
+            raise ValueError("give exactly one of world_part_pose and random_seed")
+        request = sim_service_pb2.PlacePartRequest()
+        if world_part_pose is not None:
+            request.world_part_pose.CopyFrom(_pose(world_part_pose, "world_part_pose"))
+        else:
+            request.random_seed = random_seed  # type: ignore[assignment]
+        return self._sim.PlacePart(request, timeout=self.timeout_s).world_part_pose
+
+    @_translate_errors
+    def inject_scanner_fault(
+        self, fault: Union[int, str], duration_ms: int = 0, noise_sigma_mm: float = 0.0
+    ) -> None:
+        """Injects a scanner fault: ``"DISCONNECT"``, ``"RECONNECT"``, ``"DROPOUT_BURST"``
+        (``duration_ms``) or ``"NOISE_LEVEL"`` (``noise_sigma_mm``; negative restores)."""
+        request = sim_service_pb2.InjectScannerFaultRequest(
+            fault=_enum(sim_service_pb2.ScannerFault, "SCANNER_FAULT_", fault),
+            duration_ms=duration_ms, noise_sigma_mm=noise_sigma_mm)
+        self._sim.InjectScannerFault(request, timeout=self.timeout_s)

@@ -1,10 +1,14 @@
-"""Runs a real ``cell-server`` process for tests and scripts.
+"""Runs a real ``cell-server`` process for tests and scripts, and records streams.
 
 ::
 
-    with ServerProcess(binary, data_dir, work_dir) as server:
+    config = write_mock_cell_config(work_dir / "mock-cell.toml", real_time_factor=5.0)
+    with ServerProcess(binary, data_dir, work_dir,
+                       extra_args=["--mock-cell-config", str(config)]) as server:
         with CellClient(server.address) as cell:
-            ...
+            with Recorder(cell.stream_robot_state()) as states:
+                ...
+            print(len(states.items))
     assert server.returncode == 0
 
 The server listens on a free loopback port (``--listen 127.0.0.1:0``) and reports the port it
@@ -16,9 +20,12 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
-from typing import IO, List, Optional, Sequence
+from typing import IO, Any, Callable, Generic, Iterable, List, Optional, Sequence, TypeVar
+
+_T = TypeVar("_T")
 
 #: Interval of every poll loop in this module.
 POLL_INTERVAL_S = 0.02
@@ -166,3 +173,97 @@ class ServerProcess:
         if self.process is not None and self.process.poll() is None:
             self.stop()
         self._close_log()
+
+
+def write_mock_cell_config(
+    path: os.PathLike | str, real_time_factor: float = 1.0, extra_toml: str = ""
+) -> Path:
+    """Writes a mock cell configuration (``--mock-cell-config``) and returns its path.
+
+    Every key not given keeps its default (``deploy/mock-cell.toml`` documents them).
+
+    Args:
+        path: The TOML file to write.
+        real_time_factor: ``[clock] real_time_factor``: simulated seconds per wall second.
+        extra_toml: Further tables, e.g. ``"[scanner]\npoints_per_profile = 64\n"``; must not
+            repeat ``[clock]``.
+    """
+    path = Path(path)
+    path.write_text(f"[clock]\nreal_time_factor = {real_time_factor!r}\n\n{extra_toml}")
+    return path
+
+
+class Recorder(Generic[_T]):
+    """Reads an iterable (e.g. a :class:`cellclient.Stream`) on a thread into :attr:`items`.
+
+    ``stop()`` (or leaving the ``with`` block) cancels the stream if it has ``cancel`` and
+    joins the thread; a failure of the stream is kept in :attr:`error`, or raised by
+    :meth:`check`.
+
+    Args:
+        stream: What to read.
+        on_item: Called on the reader thread with each item after it is appended.
+    """
+
+    def __init__(
+        self, stream: Iterable[_T], on_item: Optional[Callable[[_T], None]] = None
+    ) -> None:
+        self.items: List[_T] = []
+        self.error: Optional[BaseException] = None
+        self._stream = stream
+        self._on_item = on_item
+        self._changed = threading.Condition()
+        self._ended = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            for item in self._stream:
+                with self._changed:
+                    self.items.append(item)
+                    self._changed.notify_all()
+                if self._on_item is not None:
+                    self._on_item(item)
+        except BaseException as exc:  # kept for the test thread
+            self.error = exc
+        finally:
+            with self._changed:
+                self._ended = True
+                self._changed.notify_all()
+
+    @property
+    def ended(self) -> bool:
+        """True once the stream ended (or failed)."""
+        return self._ended
+
+    def wait_for(self, predicate: Callable[[List[_T]], bool], timeout_s: float) -> bool:
+        """Waits until ``predicate(items)`` holds (True) or the stream ended or ``timeout_s``
+        passed (False)."""
+        deadline = time.monotonic() + timeout_s
+        with self._changed:
+            while not predicate(self.items):
+                remaining = deadline - time.monotonic()
+                if self._ended or remaining <= 0:
+                    return predicate(self.items)
+                self._changed.wait(remaining)
+            return True
+
+    def stop(self, timeout_s: float = 10.0) -> List[_T]:
+        """Cancels the stream, joins the thread and returns the items."""
+        cancel: Any = getattr(self._stream, "cancel", None)
+        if cancel is not None:
+            cancel()
+        self._thread.join(timeout_s)
+        return self.items
+
+    def check(self) -> None:
+        """Raises the stream's failure, if any."""
+        if self.error is not None:
+            raise self.error
+
+    def __enter__(self) -> "Recorder[_T]":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()

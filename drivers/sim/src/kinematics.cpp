@@ -5,10 +5,10 @@
 
 #include <fmt/format.h>
 
+#include "cellsrv/drivers/units.h"
+
 namespace cellsrv::sim {
 namespace {
-
-constexpr double kPi = 3.14159265358979323846;
 
 double WrapToPi(double angle) {
   angle = std::remainder(angle, 2.0 * kPi);  // [-pi, pi]

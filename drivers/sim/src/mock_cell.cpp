@@ -14,6 +14,7 @@
 
 #include "cellsrv/drivers/sim/rng.h"
 #include "cellsrv/drivers/sim/scene/mesh.h"
+#include "cellsrv/drivers/units.h"
 
 #include <fmt/format.h>
 #include <toml++/toml.h>
@@ -141,8 +142,6 @@ class TableReader {
   std::set<std::string> used_;
 };
 
-constexpr double kDeg = kRadPerDeg;
-
 Pose PoseFromPositionRpy(const Eigen::Vector3d& position_mm, const Eigen::Vector3d& rpy_rad) {
   Pose pose;
   pose.position_mm = position_mm;
@@ -156,7 +155,7 @@ Pose PoseFromPositionRpy(const Eigen::Vector3d& position_mm, const Eigen::Vector
 void ReadPose(TableReader& table, Pose& pose) {
   table.Vector<3>("position_mm", pose.position_mm);
   Eigen::Vector3d rpy = Eigen::Vector3d::Zero();
-  if (table.Vector<3>("rpy_deg", rpy, kDeg)) {
+  if (table.Vector<3>("rpy_deg", rpy, kRadPerDeg)) {
     pose.orientation = PoseFromPositionRpy(Eigen::Vector3d::Zero(), rpy).orientation;
   }
 }
@@ -170,7 +169,7 @@ void ReadPose(TableReader& table, Eigen::Isometry3d& T) {
 void ReadMounting(TableReader mount, Pose& nominal, MountingError& error,
                   std::optional<std::uint64_t>& seed) {
   ReadPose(mount, nominal);
-  mount.Double("rotation_error_deg", error.rotation_error_rad, kDeg);
+  mount.Double("rotation_error_deg", error.rotation_error_rad, kRadPerDeg);
   mount.Double("translation_error_mm", error.translation_error_mm);
   mount.OptionalUint("seed", seed);
   mount.Finish();
@@ -179,7 +178,7 @@ void ReadMounting(TableReader mount, Pose& nominal, MountingError& error,
 void ReadRobot(TableReader robot, MockCellConfig& config) {
   SimRobotSettings& s = config.robot;
   robot.String("id", s.id);
-  robot.Vector<kNumJoints>("initial_joints_deg", s.initial_joints, kDeg);
+  robot.Vector<kNumJoints>("initial_joints_deg", s.initial_joints, kRadPerDeg);
   {
     TableReader base = robot.Sub("base");
     ReadPose(base, config.T_world_base);
@@ -206,8 +205,8 @@ void ReadRobot(TableReader robot, MockCellConfig& config) {
     TableReader k = robot.Sub("kinematic_errors");
     KinematicErrorSettings& e = s.kinematic_errors;
     k.Double("link_length_sigma_mm", e.link_length_sigma_mm);
-    k.Double("twist_sigma_deg", e.twist_sigma_rad, kDeg);
-    k.Double("joint_zero_sigma_deg", e.joint_zero_sigma_rad, kDeg);
+    k.Double("twist_sigma_deg", e.twist_sigma_rad, kRadPerDeg);
+    k.Double("joint_zero_sigma_deg", e.joint_zero_sigma_rad, kRadPerDeg);
     k.Vector<kNumJoints>("compliance_urad_per_nm", e.compliance_rad_per_nm, 1e-6);
     k.Double("upper_arm_mass_kg", e.upper_arm_mass_kg);
     k.Double("forearm_mass_kg", e.forearm_mass_kg);
@@ -239,10 +238,10 @@ void ReadRobot(TableReader robot, MockCellConfig& config) {
   {
     TableReader j = robot.Sub("jog");
     j.Double("max_tcp_speed_mm_per_s", s.jog.max_tcp_speed_mm_per_s);
-    j.Double("max_angular_speed_deg_per_s", s.jog.max_angular_speed_rad_per_s, kDeg);
+    j.Double("max_angular_speed_deg_per_s", s.jog.max_angular_speed_rad_per_s, kRadPerDeg);
     j.Double("joint_speed_fraction", s.jog.joint_speed_fraction);
     j.Double("accel_mm_per_s2", s.jog.accel_mm_per_s2);
-    j.Double("angular_accel_deg_per_s2", s.jog.angular_accel_rad_per_s2, kDeg);
+    j.Double("angular_accel_deg_per_s2", s.jog.angular_accel_rad_per_s2, kRadPerDeg);
     j.Double("joint_accel_fraction", s.jog.joint_accel_fraction);
     j.Finish();
   }
@@ -250,7 +249,7 @@ void ReadRobot(TableReader robot, MockCellConfig& config) {
     TableReader m = robot.Sub("motion");
     m.Double("stop_and_look_s", s.stop_and_look_s);
     m.Double("stop_decel_mm_per_s2", s.stop_decel_mm_per_s2);
-    m.Double("stop_decel_deg_per_s2", s.stop_decel_rad_per_s2, kDeg);
+    m.Double("stop_decel_deg_per_s2", s.stop_decel_rad_per_s2, kRadPerDeg);
     m.Double("max_tcp_speed_mm_per_s", s.max_tcp_speed_mm_per_s);
     m.Finish();
   }
@@ -279,7 +278,7 @@ void ReadScene(TableReader scene, MockSceneConfig& s) {
     std::string mesh = s.part_mesh.string();
     p.String("mesh", mesh);
     s.part_mesh = mesh;
-    p.Double("sharp_edge_threshold_deg", s.sharp_edge_threshold_rad, kDeg);
+    p.Double("sharp_edge_threshold_deg", s.sharp_edge_threshold_rad, kRadPerDeg);
     p.Double("reflectance", s.part_reflectance);
     std::string placement = s.placement.random ? "random" : "fixed";
     p.String("placement", placement);
@@ -291,7 +290,7 @@ void ReadScene(TableReader scene, MockSceneConfig& s) {
     ReadPose(p, s.placement.T_world_part);
     p.Vector<2>("random_center_xy_mm", s.placement.random_settings.center_xy_mm);
     p.Vector<2>("random_half_extent_mm", s.placement.random_settings.half_extent_mm);
-    p.Double("random_max_tilt_deg", s.placement.random_settings.max_tilt_rad, kDeg);
+    p.Double("random_max_tilt_deg", s.placement.random_settings.max_tilt_rad, kRadPerDeg);
     p.OptionalUint("placement_seed", s.placement.seed);
     {
       TableReader g = p.Sub("procedural");
@@ -301,7 +300,7 @@ void ReadScene(TableReader scene, MockSceneConfig& s) {
       g.Double("height_rise_mm", f.height_rise_mm);
       g.Double("width_mm", f.width_mm);
       g.Double("fillet_radius_mm", f.fillet_radius_mm);
-      g.Double("bend_angle_deg", f.bend_angle_rad, kDeg);
+      g.Double("bend_angle_deg", f.bend_angle_rad, kRadPerDeg);
       g.Double("bend_width_mm", f.bend_width_mm);
       g.Double("station_spacing_mm", f.station_spacing_mm);
       g.Int("fillet_segments", f.fillet_segments, 2, 1024);
@@ -314,7 +313,7 @@ void ReadScene(TableReader scene, MockSceneConfig& s) {
       Fail("scene.part.reflectance: must be in [0, 1]");
     }
     const double max_tilt = s.placement.random_settings.max_tilt_rad;
-    if (!(max_tilt >= 0.0 && max_tilt < 5.0 * kDeg)) {
+    if (!(max_tilt >= 0.0 && max_tilt < 5.0 * kRadPerDeg)) {
       Fail("scene.part.random_max_tilt_deg: must be in [0, 5)");
     }
     if (!(s.placement.random_settings.half_extent_mm.array() >= 0.0).all()) {
@@ -336,8 +335,8 @@ void ReadScanner(TableReader t, MockScannerConfig& s) {
   t.Double("spike_fraction", m.spike_fraction);
   t.Double("spike_min_mm", m.spike_min_mm);
   t.Double("spike_max_mm", m.spike_max_mm);
-  t.Double("grazing_limit_deg", m.grazing_limit_rad, kDeg);
-  t.Double("grazing_band_deg", m.grazing_band_rad, kDeg);
+  t.Double("grazing_limit_deg", m.grazing_limit_rad, kRadPerDeg);
+  t.Double("grazing_band_deg", m.grazing_band_rad, kRadPerDeg);
   t.Double("min_signal", m.min_signal);
   t.Double("max_rate_hz", s.settings.max_rate_hz);
   t.Duration("exposure_us", s.settings.exposure, 1e-6);
@@ -376,13 +375,13 @@ void ReadCamera(TableReader t, MockCameraConfig& c) {
   t.Double("k2", k.k2);
   t.Double("k3", k.k3);
   t.Bool("has_ptz", s.has_ptz);
-  t.Double("pan_deg", s.initial_ptz.pan_rad, kDeg);
-  t.Double("tilt_deg", s.initial_ptz.tilt_rad, kDeg);
+  t.Double("pan_deg", s.initial_ptz.pan_rad, kRadPerDeg);
+  t.Double("tilt_deg", s.initial_ptz.tilt_rad, kRadPerDeg);
   t.Double("zoom", s.initial_ptz.zoom);
-  t.Double("pan_min_deg", s.ptz_limits.pan_min_rad, kDeg);
-  t.Double("pan_max_deg", s.ptz_limits.pan_max_rad, kDeg);
-  t.Double("tilt_min_deg", s.ptz_limits.tilt_min_rad, kDeg);
-  t.Double("tilt_max_deg", s.ptz_limits.tilt_max_rad, kDeg);
+  t.Double("pan_min_deg", s.ptz_limits.pan_min_rad, kRadPerDeg);
+  t.Double("pan_max_deg", s.ptz_limits.pan_max_rad, kRadPerDeg);
+  t.Double("tilt_min_deg", s.ptz_limits.tilt_min_rad, kRadPerDeg);
+  t.Double("tilt_max_deg", s.ptz_limits.tilt_max_rad, kRadPerDeg);
   t.Double("zoom_max", s.ptz_limits.zoom_max);
   t.Duration("exposure_s", s.exposure, 1.0);
   ImageEffects& effects =
@@ -594,9 +593,9 @@ namespace {
 // `config` with the arm's physical tool set to the true tool mounting.
 MockCellConfig WithTrueToolMounting(MockCellConfig config) {
   AsConfigurationError("tool mounting", [&] {
-    config.robot.physical_T_wrist_tool = Pose::FromIsometry(
-        TrueMounting(config.nominal_T_wrist_tool.ToIsometry(), config.tool_mounting_error,
-                     SeedOr(config.tool_mounting_seed, config.seed, "robot.tool.mounting")));
+    config.robot.physical_T_wrist_tool = Pose::FromIsometry(TrueToolMounting(
+        config.nominal_T_wrist_tool.ToIsometry(), config.tool_mounting_error,
+        SeedOr(config.tool_mounting_seed, config.seed, "robot.tool.mounting")));
   });
   return config;
 }
@@ -625,6 +624,9 @@ MockCell::MockCell(const MockCellConfig& config)
       mesh = LoadMesh(s.part_mesh);
       feature_curves_part_ = SharpEdgePolylines(mesh, s.sharp_edge_threshold_rad);
       name = s.part_mesh.filename().string();
+    }
+    for (auto& polyline : feature_curves_part_) {
+      polyline = DensifyPolyline(polyline, kFeatureCurveSpacingMm);
     }
     Eigen::Isometry3d T_world_part = s.placement.T_world_part;
     if (s.placement.random) {

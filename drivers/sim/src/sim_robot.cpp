@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 
+#include "cellsrv/drivers/units.h"
 #include "trajectory.h"
 
 namespace cellsrv::sim {
@@ -16,7 +17,6 @@ using internal::JointLinePath;
 using internal::PathFollower;
 using internal::ScalingLimits;
 
-constexpr double kPi = 3.14159265358979323846;
 constexpr double kGravity = 9.81;  // [m/s^2]
 // Encoder within this of the setpoint counts as in position; the servo then holds it exactly.
 constexpr double kInPositionRad = 1e-9;
@@ -53,6 +53,42 @@ void CheckCartesianMotion(const CartesianMotion& m, double max_speed, const char
   CheckArgument(positive(m.angular_accel_rad_per_s2),
                 fmt::format("{}: angular_accel_rad_per_s2 must be > 0, got {}", what,
                             m.angular_accel_rad_per_s2));
+}
+
+// settle_time() (see sim_robot.h): the longer of the vibration's and the repeatability offset's
+// time to fall below their parts of the 0.01 mm, rounded up to whole controller cycles.
+CellDuration SettleTime(const SimRobotSettings& settings, const ArmSpec& arm) {
+  constexpr double kVibrationBudgetMm = 0.009;
+  constexpr double kOffsetBudgetMm = 0.001;
+  const ServoSettings& servo = settings.servo;
+  double vibration_s = 0.0;
+  if (servo.vibration_gain > 0.0) {
+    const double omega = 2.0 * kPi * servo.vibration_frequency_hz;
+    const double zeta = std::min(servo.vibration_damping_ratio, 0.999);
+    const double tool_mm = settings.physical_T_wrist_tool.position_mm.norm();
+    double sum_mm_per_s2 = 0.0;  // sum_j a_j lever_j
+    for (int j = 0; j < kNumJoints; ++j) {
+      // Distance from joint j's axis to the flange: its own a plus every a and d beyond it
+      // (its own d runs along the axis).
+      double lever_mm = std::abs(arm.dh[j].a_mm) + tool_mm;
+      for (int i = j + 1; i < kNumJoints; ++i) {
+        lever_mm += std::abs(arm.dh[i].a_mm) + std::abs(arm.dh[i].d_mm);
+      }
+      sum_mm_per_s2 += arm.limits.max_accel_rad_per_s2[j] * lever_mm;
+    }
+    const double amplitude_mm = 4.0 * servo.vibration_gain * sum_mm_per_s2 /
+                                (omega * omega * std::sqrt(1.0 - zeta * zeta));
+    if (amplitude_mm > kVibrationBudgetMm) {
+      vibration_s = std::log(amplitude_mm / kVibrationBudgetMm) / (zeta * omega);
+    }
+  }
+  double offset_s = 0.0;
+  const double offset_mm = 2.0 * 5.0 * settings.repeatability.rp_mm / kRpPerSigma;
+  if (offset_mm > kOffsetBudgetMm) {
+    offset_s = settings.repeatability.settle_time_constant_s * std::log(offset_mm / kOffsetBudgetMm);
+  }
+  const double cycles = std::ceil(std::max(vibration_s, offset_s) / kCycleS);
+  return SimClock::kCycle * static_cast<std::int64_t>(cycles);
 }
 
 // Moves `value` toward `target` by at most `step` in Euclidean norm.
@@ -115,6 +151,7 @@ SimRobot::SimRobot(const SimRobotSettings& settings, SimClock& clock)
       settings_((settings.Validate(), settings)),
       clock_(clock),
       nominal_(StaubliTx60()),
+      settle_time_(SettleTime(settings_, nominal_.spec())),
       settle_rng_(Rng::DeriveSeed(settings.seed, "robot.repeatability")),
       latch_rng_(Rng::DeriveSeed(settings.seed, "robot.latch_link")),
       lifecycle_(settings.id) {

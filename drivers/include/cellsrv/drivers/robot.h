@@ -36,6 +36,16 @@ class Robot : public Driver {
 
   virtual const JointLimits& limits() const = 0;
 
+  /// The time after a motion ends in position (MotionStatus::kCompleted, or kStopped by a
+  /// controlled stop) within which the physical arm comes to rest within 0.01 mm of its final
+  /// pose, at the flange and at the mounted tool's tip: the encoders are in position at once,
+  /// the structure still rings and settles. Holds for motions within the arm's rated joint
+  /// accelerations (limits().max_accel_rad_per_s2); not after an e-stop. A real driver takes
+  /// it from its configuration (the arm's pose stabilisation time, ISO 9283, for the tool it
+  /// carries). Constant for the driver's lifetime and, like limits(), available in every
+  /// lifecycle state.
+  virtual CellDuration settle_time() const = 0;
+
   /// The latest controller cycle's state. While the link is down it is the last state received,
   /// with faults.link_lost set.
   virtual RobotState ReadState() const = 0;

@@ -39,12 +39,20 @@ enum class RobotMode {
 };
 
 /// How the most recent motion (identified by `RobotState::motion_id`) ended.
+///
+/// The status follows the controller, which sees the motors' encoders, not the arm's structure:
+/// kCompleted means the trajectory ended and the encoders are in position at its target (the
+/// servo holds them there), while the physical arm (gears and links) may still ring and settle
+/// for up to Robot::settle_time(). A procedure that needs the arm itself at rest (a measurement
+/// with the arm stopped, a camera image of the tool) waits that long after kCompleted.
 enum class MotionStatus {
-  kNone,       ///< No motion commanded yet.
-  kRunning,    ///< Still executing (or settling into position).
-  kCompleted,  ///< Reached its target and is in position.
-  kStopped,    ///< Halted by Stop() or Deactivate().
-  kAborted,    ///< Halted by a protective stop, an e-stop or a jog reaching a limit.
+  kNone,     ///< No motion commanded yet.
+  kRunning,  ///< Executing: the trajectory is not finished or the encoders not yet in position.
+  /// The trajectory ended and the encoders are in position at the target; the structure may
+  /// still ring for up to Robot::settle_time().
+  kCompleted,
+  kStopped,  ///< Halted by Stop() or Deactivate(); encoders at rest, structure as kCompleted.
+  kAborted,  ///< Halted by a protective stop, an e-stop or a jog reaching a limit.
 };
 
 /// Active fault conditions. Several may be set at once.

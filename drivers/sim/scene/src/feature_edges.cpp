@@ -2,6 +2,8 @@
 #include <cmath>
 #include <cstdint>
 #include <map>
+#include <stdexcept>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -87,6 +89,26 @@ std::vector<std::vector<Eigen::Vector3d>> SharpEdgePolylines(const TriangleMesh&
     polylines.push_back(walk(edge.first, edge.second));
   }
   return polylines;
+}
+
+std::vector<Eigen::Vector3d> DensifyPolyline(const std::vector<Eigen::Vector3d>& polyline,
+                                             double max_spacing_mm) {
+  if (!(max_spacing_mm > 0.0) || !std::isfinite(max_spacing_mm)) {
+    throw std::invalid_argument("DensifyPolyline: max_spacing_mm must be > 0 and finite, got " +
+                                std::to_string(max_spacing_mm));
+  }
+  std::vector<Eigen::Vector3d> dense;
+  if (polyline.empty()) return dense;
+  dense.push_back(polyline.front());
+  for (std::size_t i = 1; i < polyline.size(); ++i) {
+    const Eigen::Vector3d& a = polyline[i - 1];
+    const Eigen::Vector3d& b = polyline[i];
+    const double parts = std::max(1.0, std::ceil((b - a).norm() / max_spacing_mm));
+    const int n = static_cast<int>(parts);
+    for (int k = 1; k < n; ++k) dense.push_back(a + (b - a) * (static_cast<double>(k) / n));
+    dense.push_back(b);  // the original point itself, not a + (b - a) * 1
+  }
+  return dense;
 }
 
 }  // namespace cellsrv::sim

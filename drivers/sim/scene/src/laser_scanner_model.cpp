@@ -7,6 +7,7 @@
 #include <string>
 
 #include "cellsrv/drivers/sim/rng.h"
+#include "cellsrv/drivers/units.h"
 
 namespace cellsrv::sim {
 namespace {
@@ -69,7 +70,7 @@ void LaserScannerSettings::Validate() const {
         "spike_fraction must be in [0, 1], got " + std::to_string(spike_fraction));
   Check(spike_min_mm >= 0.0 && spike_max_mm >= spike_min_mm,
         "need 0 <= spike_min_mm <= spike_max_mm");
-  Check(grazing_limit_rad > 0.0 && grazing_limit_rad <= 0.5 * M_PI && grazing_band_rad >= 0.0,
+  Check(grazing_limit_rad > 0.0 && grazing_limit_rad <= 0.5 * kPi && grazing_band_rad >= 0.0,
         "grazing_limit_rad must be in (0, pi/2] and grazing_band_rad >= 0");
   Check(min_signal >= 0.0 && min_signal < 1.0, "min_signal must be in [0, 1)");
   Check(shadow_ray_offset_mm > 0.0, "shadow_ray_offset_mm must be > 0");

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <sstream>
 #include <string>
@@ -62,6 +63,8 @@ class Tokens {
     SkipSpace();
     return line_;
   }
+  /// Characters not read yet.
+  std::size_t remaining() const { return text_.size() - std::min(pos_, text_.size()); }
 
  private:
   void SkipSpace() {
@@ -88,6 +91,14 @@ bool ParseNumber(std::string_view token, T& value) {
 std::string Quote(std::string_view token) {
   if (token.empty()) return "end of file";
   return "'" + std::string(token.substr(0, 40)) + "'";
+}
+
+// A value read from a file, for messages: integers without a fraction.
+std::string ValueText(double v) {
+  if (std::isfinite(v) && v == std::floor(v) && std::abs(v) < 9.0e18) {
+    return std::to_string(static_cast<long long>(v));
+  }
+  return std::to_string(v);
 }
 
 std::string Lower(std::string s) {
@@ -198,8 +209,15 @@ T ReadLittle(const char* p) {
   return value;
 }
 
+// Only for a file of exactly 84 + 50 n bytes (ReadStl checks), so that the declared count `n`
+// cannot size anything beyond what the file holds.
 TriangleMesh ParseStlBinary(const std::filesystem::path& path, std::string_view data) {
   const std::uint64_t n = ReadLittle<std::uint32_t>(data.data() + 80);
+  if (data.size() != 84 + 50 * n) {
+    Fail(path, "binary STL declares " + std::to_string(n) + " triangles (" +
+                   std::to_string(84 + 50 * n) + " bytes) but the file has " +
+                   std::to_string(data.size()) + " bytes");
+  }
   Welder welder;
   welder.mesh().triangles.reserve(n);
   for (std::uint64_t f = 0; f < n; ++f) {
@@ -286,7 +304,41 @@ struct PlyElement {
   std::string name;
   std::uint64_t count = 0;
   std::vector<PlyProperty> properties;
+  int header_line = 0;  // where it is declared, for messages
 };
+
+// The fewest bytes (binary) or characters (ASCII: a digit and a separator per value) one item
+// of `element` can take in the file: every scalar at its size, every list empty.
+std::uint64_t MinPlyItemSize(const PlyElement& element, int format) {
+  std::uint64_t size = 0;
+  for (const PlyProperty& p : element.properties) {
+    size += format == 0 ? 2 : static_cast<std::uint64_t>(PlySize(p.is_list ? p.count_type : p.type));
+  }
+  return size;
+}
+
+// Rejects a header whose element counts cannot fit in the `available` bytes after it, before
+// anything is sized by them: a corrupt count (a few hundred bytes declaring 4294967295 faces)
+// must be an error naming the file and the count, not an allocation failure.
+void CheckPlyCounts(const std::filesystem::path& path, const std::vector<PlyElement>& elements,
+                    int format, std::uint64_t available) {
+  const char* unit = format == 0 ? "characters" : "bytes";
+  // The last ASCII value needs no separator after it.
+  std::uint64_t left = available + (format == 0 ? 1 : 0);
+  for (const PlyElement& element : elements) {
+    const std::uint64_t item = MinPlyItemSize(element, format);
+    if (item == 0 || element.count == 0) continue;
+    if (element.count > left / item) {
+      Fail(path, "PLY header line " + std::to_string(element.header_line) + ": element '" +
+                     element.name + "' declares " + std::to_string(element.count) +
+                     " items of at least " + std::to_string(item) + " " + unit +
+                     " each, but only " + std::to_string(available) + " " + unit +
+                     " follow the header, " + std::to_string(left - (format == 0 ? 1 : 0)) +
+                     " of them for this element (truncated file or corrupt count?)");
+    }
+    left -= element.count * item;
+  }
+}
 
 // Reads PLY values either from text tokens or from bytes, with the position for error messages.
 class PlyReader {
@@ -351,6 +403,11 @@ class PlyReader {
         return Load<double>(bytes);
     }
     return 0.0;
+  }
+
+  /// Bytes (binary) or characters (ASCII) not read yet.
+  std::uint64_t remaining() const {
+    return format_ == 0 ? tokens_.remaining() : data_.size() - std::min(pos_, data_.size());
   }
 
   void ExpectEnd() {
@@ -426,6 +483,7 @@ TriangleMesh ReadPly(const std::filesystem::path& path) {
       if (version != "1.0") Fail(path, where + ": unsupported PLY version '" + version + "'");
     } else if (keyword == "element") {
       PlyElement element;
+      element.header_line = line_number;
       std::string count;
       words >> element.name >> count;
       if (element.name.empty() || !ParseNumber(count, element.count)) {
@@ -457,6 +515,8 @@ TriangleMesh ReadPly(const std::filesystem::path& path) {
     }
   }
   if (format < 0) Fail(path, "PLY header has no 'format' line");
+
+  CheckPlyCounts(path, elements, format, data.size() - std::min(pos, data.size()));
 
   TriangleMesh mesh;
   bool have_vertices = false, have_faces = false;
@@ -491,6 +551,7 @@ TriangleMesh ReadPly(const std::filesystem::path& path) {
       mesh.triangles.reserve(element.count);
     }
     std::vector<int> polygon;
+    if (element.properties.empty()) continue;  // nothing to read, however many items
     for (std::uint64_t item = 0; item < element.count; ++item) {
       Eigen::Vector3f v = Eigen::Vector3f::Zero();
       for (int p = 0; p < static_cast<int>(element.properties.size()); ++p) {
@@ -505,10 +566,28 @@ TriangleMesh ReadPly(const std::filesystem::path& path) {
           continue;
         }
         const double count = reader.Read(property.count_type, what + " (list size)");
-        if (count < 0) Fail(path, what + ": negative list size");
+        if (count < 0 || count != std::floor(count)) {
+          Fail(path, what + ": list size " + ValueText(count) + " is not a count");
+        }
+        // Check the size against the rest of the file before using it.
+        const std::uint64_t entry = format == 0 ? 2 : PlySize(property.type);
+        const std::uint64_t left = reader.remaining() + (format == 0 ? 1 : 0);
+        if (count > static_cast<double>(left / entry)) {
+          const char* unit = format == 0 ? "characters" : "bytes";
+          Fail(path, what + ": list size " + ValueText(count) + " needs at least " +
+                         std::to_string(entry) + " " + unit +
+                         " per entry, beyond the end of the file (" +
+                         std::to_string(reader.remaining()) + " " + unit +
+                         " left; truncated file or corrupt list size?)");
+        }
         polygon.clear();
-        for (int k = 0; k < static_cast<int>(count); ++k) {
-          polygon.push_back(static_cast<int>(reader.Read(property.type, what)));
+        for (std::uint64_t k = 0; k < static_cast<std::uint64_t>(count); ++k) {
+          const double index = reader.Read(property.type, what);
+          if (!(index >= std::numeric_limits<int>::min() &&
+                index <= std::numeric_limits<int>::max())) {
+            Fail(path, what + ": vertex index " + ValueText(index) + " is out of range");
+          }
+          polygon.push_back(static_cast<int>(index));
         }
         if (is_face && p == indices_property) {
           if (polygon.size() < 3) {

@@ -1,15 +1,16 @@
 #include "cellsrv/drivers/sim/scene/procedural_part.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
 
 #include <Eigen/Geometry>
 
+#include "cellsrv/drivers/units.h"
+
 namespace cellsrv::sim {
 namespace {
-
-constexpr double kPi = 3.14159265358979323846;
 
 // The plan curve by integrating its heading, which is known in closed form (the heading is the
 // integral of a Gaussian curvature bump: an error function).
@@ -158,13 +159,27 @@ FilletedBlock MakeFilletedBlock(const FilletedBlockSettings& s) {
   mesh.vertices.reserve(points.size());
   for (const Eigen::Vector3d& p : points) mesh.vertices.push_back((p - origin).cast<float>());
 
-  const int samples = static_cast<int>(std::ceil(s.length_mm / s.feature_spacing_mm)) + 1;
+  // The truth curves, sampled evenly in s. A curve is longer than its plan arc length (it rises,
+  // and the offset into the block lengthens it round the bend), so the number of samples grows
+  // until neither curve has two points more than feature_spacing_mm apart in 3D.
   const double mid = r * (1.0 - std::sqrt(0.5));  // mid-arc point: (mid, h - mid) in (n, z)
-  for (int i = 0; i < samples; ++i) {
-    const double fs = s.length_mm * i / (samples - 1);
-    const double h = curve.Height(fs);
-    part.feature_curve_part.push_back(place(fs, {mid, h - mid}) - origin);
-    part.corner_curve_part.push_back(place(fs, {0.0, h}) - origin);
+  int samples = static_cast<int>(std::ceil(s.length_mm / s.feature_spacing_mm)) + 1;
+  while (true) {
+    part.feature_curve_part.clear();
+    part.corner_curve_part.clear();
+    double max_spacing = 0.0;
+    for (int i = 0; i < samples; ++i) {
+      const double fs = s.length_mm * i / (samples - 1);
+      const double h = curve.Height(fs);
+      part.feature_curve_part.push_back(place(fs, {mid, h - mid}) - origin);
+      part.corner_curve_part.push_back(place(fs, {0.0, h}) - origin);
+      if (i == 0) continue;
+      for (const auto* c : {&part.feature_curve_part, &part.corner_curve_part}) {
+        max_spacing = std::max(max_spacing, ((*c)[i] - (*c)[i - 1]).norm());
+      }
+    }
+    if (max_spacing <= s.feature_spacing_mm) break;
+    samples = static_cast<int>(std::ceil((samples - 1) * max_spacing / s.feature_spacing_mm)) + 2;
   }
   return part;
 }

@@ -23,6 +23,7 @@
 #include <Eigen/Geometry>
 
 #include "cellsrv/drivers/robot_types.h"
+#include "cellsrv/drivers/units.h"
 
 namespace cellsrv::sim {
 
@@ -115,10 +116,5 @@ class ArmKinematics {
   ArmSpec spec_;
   double lateral_offset_mm_;  // d2 + d3
 };
-
-/// Degrees to radians and back, for published data and messages.
-inline constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
-inline constexpr double DegToRad(double deg) { return deg * kRadPerDeg; }
-inline constexpr double RadToDeg(double rad) { return rad / kRadPerDeg; }
 
 }  // namespace cellsrv::sim

@@ -24,8 +24,8 @@
 //   t), so each profile has exactly one latched (nominal) pose with the same sequence number.
 // - The tool cameras and the overhead camera render the physical tool at its true pose
 //   T_world_base * SimRobot::Truth().T_base_tool() at mid-exposure; the arm's physical tool is
-//   the nominal tool mounting with a seeded error (TrueMounting, config
-//   [robot.physical_tool.mounting]).
+//   the nominal tool mounting bent at its root and offset by a seeded error (TrueToolMounting,
+//   config [robot.physical_tool.mounting]).
 // - Ground truth is available through `Truth()` only; the server's algorithms must never use it.
 //
 // Configuration file: TOML; see deploy/mock-cell.toml for every key, its unit and default.
@@ -57,8 +57,13 @@
 #include "cellsrv/drivers/sim/scene/sim_profile_scanner.h"
 #include "cellsrv/drivers/sim/sim_clock.h"
 #include "cellsrv/drivers/sim/sim_robot.h"
+#include "cellsrv/drivers/units.h"
 
 namespace cellsrv::sim {
+
+/// Largest distance between neighbouring points of the feature truth polylines
+/// (MockCell::GroundTruth::feature_curves_part) [mm].
+inline constexpr double kFeatureCurveSpacingMm = 0.1;
 
 /// Where the conveyor puts the part at start-up.
 struct PartPlacementConfig {
@@ -80,7 +85,7 @@ struct MockSceneConfig {
   /// Empty: the procedural Fig. 1 part (`procedural`). Otherwise an STL, PLY or OBJ file in mm
   /// whose sharp edges (dihedral angle above `sharp_edge_threshold_rad`) are the feature truth.
   std::filesystem::path part_mesh;
-  double sharp_edge_threshold_rad = 0.5235987755982988;  // 30 deg
+  double sharp_edge_threshold_rad = DegToRad(30.0);
   double part_reflectance = 0.6;
   FilletedBlockSettings procedural;
   PartPlacementConfig placement;
@@ -92,8 +97,17 @@ struct MockScannerConfig {
   /// Model settings; `settings.model.seed` is overwritten by `seed` (or the derived seed).
   SimProfileScannerSettings settings;
   std::optional<std::uint64_t> seed;
-  /// The mounting drawing: where the laser frame nominally is on the flange.
-  Pose nominal_T_wrist_laser{Eigen::Vector3d(0.0, 60.0, 40.0), Eigen::Quaterniond::Identity()};
+  /// The mounting drawing: where the laser frame nominally is on the flange. The default mounts
+  /// the sensor as seam-tracking sensors are, for the default tool (a 150 mm needle along the
+  /// flange z): laser z parallel to the tool axis, laser x (the sweep direction) along the
+  /// flange x, the direction of travel, and the laser plane 20 mm ahead of the tool axis (the
+  /// look-ahead), its origin 45 mm out from the flange. The tool tip is then at laser
+  /// (-20, 0, 105) mm, mid-way through the 80 to 130 mm measuring range: while the tool follows
+  /// a feature with its x along the direction of travel, the laser line crosses the feature
+  /// 20 mm ahead of the tip, and the tracking error can be measured during execution. The
+  /// sensor's triangulation camera (camera_position_mm, 40 mm along laser x) sits ahead of the
+  /// laser plane, away from the tool, so the tool never hides the line from it.
+  Pose nominal_T_wrist_laser{Eigen::Vector3d(20.0, 0.0, 45.0), Eigen::Quaterniond::Identity()};
   /// Size of the seeded misalignment of the true mounting (the server must calibrate it).
   MountingError mounting_error;
   /// nullopt: derived from the cell seed ("scanner.mounting").
@@ -135,10 +149,12 @@ struct MockCellConfig {
   ToolGeometry tool;
   /// The tool's mounting drawing, the nominal T_wrist_tool: a straight 150 mm needle along the
   /// flange's z axis. The true T_wrist_tool (the arm's `physical_T_wrist_tool`, what the cameras
-  /// render and the server must calibrate) is TrueMounting(nominal_T_wrist_tool,
-  /// tool_mounting_error, seed): a bent and offset needle.
+  /// render and the server must calibrate) is TrueToolMounting(nominal_T_wrist_tool,
+  /// tool_mounting_error, seed): the needle bent at its root (the flange) by exactly 0.5 deg
+  /// about a seeded axis across it, which alone moves its tip by 1.309 mm, and offset by
+  /// exactly 1.5 mm in a seeded direction; the tip is off the drawing by the sum of the two.
   Pose nominal_T_wrist_tool{Eigen::Vector3d(0.0, 0.0, 150.0), Eigen::Quaterniond::Identity()};
-  MountingError tool_mounting_error{0.008726646259971648, 1.5};  // 0.5 deg, 1.5 mm
+  MountingError tool_mounting_error{DegToRad(0.5), 1.5};
   /// nullopt: derived from the cell seed ("robot.tool.mounting").
   std::optional<std::uint64_t> tool_mounting_seed;
   MockSceneConfig scene;
@@ -206,8 +222,8 @@ class MockCell {
     const Eigen::Isometry3d& T_world_base() const { return cell_.config_.T_world_base; }
     /// The true laser mounting (nominal with the seeded misalignment).
     const Eigen::Isometry3d& T_wrist_laser() const { return cell_.T_wrist_laser_true_; }
-    /// The physically mounted tool, nominal with the seeded error (the cone's apex is its
-    /// origin).
+    /// The physically mounted tool: the drawing bent at its root and offset by the seeded
+    /// error (TrueToolMounting; the cone's apex is its origin).
     Eigen::Isometry3d T_wrist_tool() const;
     /// The true laser pose now (the arm's physical flange now, no interpolation).
     Eigen::Isometry3d T_world_laser_now() const;
@@ -218,7 +234,11 @@ class MockCell {
     PinholeCamera camera_intrinsics(std::string_view camera_id) const;
     Eigen::Isometry3d T_world_part() const;
     /// The feature truth in the part frame: the procedural part's fillet mid-arc curve (one
-    /// polyline), or a loaded mesh's sharp-edge polylines.
+    /// polyline), or a loaded mesh's sharp-edge polylines. Dense: no two neighbouring points
+    /// are more than kFeatureCurveSpacingMm (0.1 mm) apart. The procedural curve is sampled on
+    /// the exact curve (every FilletedBlockSettings::feature_spacing_mm, 0.1 mm by default; a
+    /// coarser setting is filled in along straight chords); a mesh's polylines keep every mesh
+    /// vertex of the edge and add points evenly along each edge (DensifyPolyline).
     const std::vector<std::vector<Eigen::Vector3d>>& feature_curves_part() const {
       return cell_.feature_curves_part_;
     }

@@ -14,7 +14,8 @@
 //   (ServoSettings::lag_s), so the TCP trails the commanded point by about speed * lag;
 // - a lightly damped vibration mode per joint, excited by joint acceleration, between the
 //   encoder (motor side) and the link, so the physical arm rings after starts and stops while
-//   the encoder does not see it;
+//   the encoder does not see it: a motion is kCompleted once the encoders are in position, and
+//   the arm comes to rest within settle_time() after that;
 // - repeatability: each time the arm comes to rest it lands with a fresh seeded link-side joint
 //   offset (backlash, friction) sized to give the configured ISO 9283 RP at the flange; the
 //   encoder repeats exactly, the physical flange scatters;
@@ -48,6 +49,7 @@
 #include "cellsrv/drivers/sim/kinematics.h"
 #include "cellsrv/drivers/sim/rng.h"
 #include "cellsrv/drivers/sim/sim_clock.h"
+#include "cellsrv/drivers/units.h"
 
 namespace cellsrv::sim {
 
@@ -163,6 +165,20 @@ class SimRobot final : public Robot, public SimDevice {
 
   // Robot.
   const JointLimits& limits() const override { return nominal_.limits(); }
+  /// Derived from the settings, so it stays true when they change. The vibration mode rings
+  /// down as exp(-zeta omega t). Each change da of a joint's acceleration starts a free
+  /// oscillation of at most gain da / (omega^2 sqrt(1 - zeta^2)) rad; a trapezoidal profile
+  /// changes it four times by at most the joint's rated acceleration a_j; and a joint deflection
+  /// moves the flange or the physical tool tip by at most lever_j per rad (the DH lengths beyond
+  /// the joint's axis plus the tool's offset from the flange). So no motion within the rated
+  /// accelerations ends with more ringing than A = 4 gain / (omega^2 sqrt(1 - zeta^2)) *
+  /// sum_j a_j lever_j, which decays below 9 um after ln(A / 9 um) / (zeta omega). The
+  /// repeatability offset settles with its time constant from at most 2.76 RP (two 5-sigma
+  /// draws apart) to 1 um. settle_time() is the longer of the two, rounded up to whole
+  /// controller cycles: with the defaults A = 24 mm and 1.31 s. The bound is conservative:
+  /// after ordinary moves the ringing is a few tenths of a millimetre and under 0.01 mm within
+  /// about 0.5 s (test_sim_motion measures it).
+  CellDuration settle_time() const override { return settle_time_; }
   RobotState ReadState() const override;
   std::vector<RobotState> ReadStatesSince(std::uint64_t after_sequence) const override;
   ReachabilityResult CheckReachable(const Pose& T_base_tool) const override;
@@ -280,6 +296,7 @@ class SimRobot final : public Robot, public SimDevice {
   const SimRobotSettings settings_;
   SimClock& clock_;
   const ArmKinematics nominal_;
+  const CellDuration settle_time_;
   DhTable true_dh_;
   Rng settle_rng_;
   Rng latch_rng_;

@@ -33,6 +33,7 @@
 
 #include "cellsrv/drivers/profile_scanner.h"
 #include "cellsrv/drivers/sim/scene/scene.h"
+#include "cellsrv/drivers/units.h"
 
 namespace cellsrv::sim {
 
@@ -46,8 +47,8 @@ struct LaserScannerSettings {
   double spike_fraction = 0.001;  ///< Of valid points.
   double spike_min_mm = 1.0;
   double spike_max_mm = 10.0;
-  double grazing_limit_rad = 1.3962634015954636;  ///< 80 deg incidence: no return beyond.
-  double grazing_band_rad = 0.08726646259971647;  ///< 5 deg ramp below the limit.
+  double grazing_limit_rad = DegToRad(80.0);  ///< Incidence beyond which there is no return.
+  double grazing_band_rad = DegToRad(5.0);  ///< Dropout ramp below the limit.
   double min_signal = 0.04;  ///< reflectance * cos(incidence) below this: no return.
   /// Self-intersection guard for the shadow ray back to the camera [mm].
   double shadow_ray_offset_mm = 1e-3;

@@ -68,9 +68,18 @@ void WriteObj(const TriangleMesh& mesh, const std::filesystem::path& path);
 /// dihedral angle (angle between the face normals) above `min_dihedral_rad`, plus boundary
 /// edges (one face) when `include_boundary`. Edges are chained into polylines through vertices
 /// where exactly two sharp edges meet; a closed loop repeats its first point at the end.
-/// Edges used by more than two faces (non-manifold) count as sharp. Deterministic order.
+/// Edges used by more than two faces (non-manifold) count as sharp. Deterministic order. The
+/// polylines hold the mesh's vertices only (one segment per edge); DensifyPolyline samples them.
 std::vector<std::vector<Eigen::Vector3d>> SharpEdgePolylines(const TriangleMesh& mesh,
                                                              double min_dihedral_rad,
                                                              bool include_boundary = true);
+
+/// `polyline` with points inserted so that no two consecutive points are more than
+/// `max_spacing_mm` apart: every original point is kept, in order, and each segment longer than
+/// the spacing is split into the fewest equal parts that are not longer. Points between the
+/// originals lie on the straight segments (exact for a mesh's edges). Throws
+/// std::invalid_argument unless max_spacing_mm > 0 and finite.
+std::vector<Eigen::Vector3d> DensifyPolyline(const std::vector<Eigen::Vector3d>& polyline,
+                                             double max_spacing_mm);
 
 }  // namespace cellsrv::sim

@@ -20,6 +20,7 @@
 #include <Eigen/Core>
 
 #include "cellsrv/drivers/sim/scene/mesh.h"
+#include "cellsrv/drivers/units.h"
 
 namespace cellsrv::sim {
 
@@ -29,18 +30,20 @@ struct FilletedBlockSettings {
   double height_rise_mm = 8.0;                 ///< Extra height in the middle (makes the edge 3D).
   double width_mm = 40.0;                      ///< Across the edge, in plan.
   double fillet_radius_mm = 4.0;               ///< Radius of the rounded top edge.
-  double bend_angle_rad = 1.5707963267948966;  ///< Total change of plan heading (90 deg).
+  double bend_angle_rad = DegToRad(90.0);     ///< Total change of plan heading.
   double bend_width_mm = 18.0;       ///< Std dev of the curvature bump (min radius ~29 mm).
   double station_spacing_mm = 1.0;   ///< Mesh resolution along the edge.
   int fillet_segments = 16;          ///< Facets across the fillet (even: a vertex at 45 deg).
   int face_subdivisions = 1;         ///< Facets across each flat side of the section.
-  double feature_spacing_mm = 0.25;  ///< Spacing of the truth polylines along s.
+  /// Largest distance between neighbouring points of the truth polylines (in 3D) [mm].
+  double feature_spacing_mm = 0.1;
 };
 
 struct FilletedBlock {
   TriangleMesh mesh;  ///< Closed, outward-wound.
   /// The feature: the fillet's mid-arc point (where its normal bisects the wall and top
-  /// normals), as a dense polyline in the part frame [mm]. The mesh has a vertex row on it.
+  /// normals), as a dense polyline in the part frame [mm], sampled on the exact curve evenly in
+  /// s, no two points more than `feature_spacing_mm` apart. The mesh has a vertex row on it.
   std::vector<Eigen::Vector3d> feature_curve_part;
   /// The virtual sharp corner (wall plane meets top plane) the fillet rounds off, same spacing.
   std::vector<Eigen::Vector3d> corner_curve_part;

@@ -1,0 +1,21 @@
+# The gRPC edge: one handler file per service, the one exception-to-status wrapper, proto
+# conversion per domain.
+add_library(cellsrv_api STATIC
+  src/cell_service.cpp
+  src/convert_cell.cpp
+  src/convert_geometry.cpp
+  src/convert_robot.cpp
+  src/convert_sensor.cpp
+  src/health_service.cpp
+  src/operation_results.cpp
+  src/operations_service.cpp
+  src/robot_service.cpp
+  src/sensor_service.cpp
+  src/server.cpp
+  src/service_context.cpp
+  src/status.cpp)
+cell_project_target(cellsrv_api)
+target_include_directories(cellsrv_api PUBLIC
+  "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")
+target_link_libraries(cellsrv_api PUBLIC cellsrv_cell cell_proto cell_proto_health gRPC::grpc++
+  PRIVATE gRPC::grpc++_reflection opencv_imgcodecs spdlog::spdlog fmt::fmt)

@@ -1,0 +1,13 @@
+# The server core (no gRPC, no simulator): the Cell, operations, arbitration, the lease and the
+# paired scans. Hardware reaches it through the CellHardware interface.
+configure_file(src/version.h.in "${CMAKE_CURRENT_BINARY_DIR}/generated/cellsrv/cell/version.h"
+  @ONLY)
+add_library(cellsrv_cell STATIC src/cell.cpp src/errors.cpp src/lease.cpp src/motion.cpp
+  src/operations.cpp
+  src/paired_scans.cpp)
+cell_project_target(cellsrv_cell)
+target_include_directories(cellsrv_cell
+  PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
+  PRIVATE "${CMAKE_CURRENT_BINARY_DIR}/generated")
+target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers Threads::Threads
+  PRIVATE spdlog::spdlog fmt::fmt)

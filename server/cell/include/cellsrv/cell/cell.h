@@ -1,0 +1,262 @@
+#pragma once
+
+// The Cell owns the hardware drivers and the cell's database; every device access goes through
+// it. It arbitrates the devices between operations (an operation holds the devices it uses; a
+// call that needs a held device is refused ABORTED with ROBOT_BUSY, SCANNER_BUSY or
+// CAMERA_BUSY naming the holder), keeps the control lease and its deadman (commands that move
+// the robot or change a device need the lease), pairs every profile with its latched pose
+// (PairedScans) and runs the long-running operations. It knows nothing of gRPC; server/api is
+// its only caller. See docs/architecture.md.
+//
+// Threading: all methods are thread-safe. Database access goes through WithDatabase(), which
+// serialises callers on one connection.
+
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <typeindex>
+#include <variant>
+#include <vector>
+
+#include "cellsrv/cell/hardware.h"
+#include "cellsrv/cell/lease.h"
+#include "cellsrv/cell/operations.h"
+#include "cellsrv/cell/paired_scans.h"
+#include "cellsrv/drivers/camera.h"
+#include "cellsrv/drivers/profile_scanner.h"
+#include "cellsrv/drivers/robot.h"
+
+namespace cellsrv {
+namespace storage {
+class Database;
+}
+
+enum class CellKind { kMock, kHardware };
+
+/// Parses "mock" or "hardware"; throws Error kInvalidArgument naming the value otherwise.
+CellKind ParseCellKind(const std::string& text);
+const char* CellKindName(CellKind kind);
+
+enum class CellMode { kIdle, kBusy, kFault, kShuttingDown };
+
+struct CellStatus {
+  CellMode mode = CellMode::kIdle;
+  std::vector<std::string> running_operations;  ///< Operation ids.
+  std::string motion_operation;                 ///< Operation id, or empty.
+  std::map<std::string, std::string> device_holds;  ///< Device -> operation id.
+  std::optional<LeaseHolder> lease;
+  std::optional<LeaseEnd> last_lease_end;
+  std::chrono::milliseconds lease_timeout{0};
+};
+
+struct DriverStatus {
+  std::string id;
+  std::string type;
+  std::string model;
+  Lifecycle state = Lifecycle::kUnconfigured;
+  std::string fault_reason;
+};
+
+/// Who sends a command: the control lease it holds (request metadata) and whether a long
+/// operation it starts keeps running when that lease ends.
+struct CommandContext {
+  std::string lease_id;
+  bool detach = false;
+};
+
+/// A MoveTo request in the core's units.
+struct MoveRequest {
+  /// Joint positions [rad], or a tool-centre-point pose T_base_tool of the active tool.
+  std::variant<JointVector, Pose> target;
+  bool linear = false;  ///< Straight line of the TCP (needs a pose target).
+  /// Joint motion only: (0, 1] of each joint's maximum speed; unset: 0.25.
+  std::optional<double> speed_fraction;
+  /// Linear motion only: (0, 250] mm/s; unset: 50.
+  std::optional<double> speed_mm_per_s;
+};
+
+/// Result of a move_to operation.
+struct MoveResult {
+  RobotState final_state;
+  double position_error_mm = 0.0;  ///< Reached TCP position vs target (nominal kinematics).
+};
+
+/// Result of Cell::Stop.
+struct StopResult {
+  RobotState state;
+  std::string cancelled_operation;  ///< Operation id, or empty.
+};
+
+/// Result of a backup_database operation.
+struct BackupResult {
+  std::string path;
+  std::int64_t size_bytes = 0;
+  std::int64_t page_count = 0;
+};
+
+/// A linear scan: the scanner free-running while the tool moves in a straight line.
+struct ScanRequest {
+  Pose T_base_tool;               ///< Where the line ends (active tool).
+  double speed_mm_per_s = 20.0;   ///< (0, 250]
+  double rate_hz = 200.0;         ///< (0, the scanner's maximum]
+};
+
+/// Result of a scan operation. Its profiles are read from PairedScans while it runs.
+struct ScanResult {
+  std::int64_t profile_count = 0;
+  std::uint64_t first_sequence = 0;
+  std::uint64_t last_sequence = 0;
+  std::int64_t unpaired_count = 0;  ///< Profiles whose latched pose never arrived.
+  std::int64_t dropped_count = 0;   ///< Profiles the scanner's buffer dropped.
+  CellDuration duration{};          ///< From the first to the last exposure.
+};
+
+/// An operation kind the Cell can start and the type of its result (the `std::any` in a done
+/// operation's response). server/api registers a conversion for each and checks at start-up
+/// that none is missing.
+struct OperationKind {
+  std::string kind;
+  std::type_index result_type;
+};
+
+/// The result type of an operation kind of Cell::OperationKinds(); kInternal for another kind.
+std::type_index OperationResultType(const std::string& kind);
+
+class Cell {
+ public:
+  struct Options {
+    CellKind kind = CellKind::kMock;
+    std::filesystem::path data_dir = "var";  ///< Backups go to data_dir/backups.
+    int backup_pages_per_step = 256;         ///< Progress granularity of backups.
+    LeaseSettings lease;
+    /// Whether a long operation may be started detached from the lease (metadata
+    /// "cell-lease-detach"), so that it keeps running when the lease ends (an MES that starts a
+    /// run and polls).
+    bool allow_detached_operations = false;
+    PairedScansSettings scans;
+  };
+
+  /// Starts the hardware (drivers ACTIVE, clock running) and the paired scans. Throws
+  /// DriverError if a device cannot start.
+  Cell(const Options& options, std::unique_ptr<storage::Database> database,
+       std::unique_ptr<CellHardware> hardware);
+  ~Cell();
+  Cell(const Cell&) = delete;
+  Cell& operator=(const Cell&) = delete;
+
+  /// Every operation kind the Cell starts, with its result type.
+  static const std::vector<OperationKind>& OperationKinds();
+
+  CellKind kind() const { return options_.kind; }
+  SystemTime start_time() const { return start_time_; }
+  /// The server's version (CMake project version).
+  static const char* version();
+
+  OperationManager& operations() { return operations_; }
+  const OperationManager& operations() const { return operations_; }
+  ControlLease& lease() { return lease_; }
+
+  /// Runs `fn` with exclusive use of the database connection.
+  template <typename F>
+  auto WithDatabase(F&& fn) {
+    std::lock_guard lock(database_mutex_);
+    return fn(*database_);
+  }
+  std::string database_path() const { return database_path_; }
+  int database_schema_version();
+
+  CellStatus Status() const;
+  std::vector<DriverStatus> Drivers() const;
+  CellTime now() const { return hardware_->clock().now(); }
+
+  // --- Reads: no lease needed, never refused by arbitration. ---
+
+  RobotState robot_state() const { return hardware_->robot().ReadState(); }
+  /// See Robot::ReadStatesSince.
+  std::vector<RobotState> RobotStatesSince(std::uint64_t after_sequence) const {
+    return hardware_->robot().ReadStatesSince(after_sequence);
+  }
+  /// How long after a motion completed the arm's structure needs to come to rest (Robot).
+  CellDuration robot_settle_time() const;
+  ScannerInfo scanner_info() const { return hardware_->scanner().info(); }
+  ScannerMode scanner_mode() const { return hardware_->scanner().mode(); }
+  /// The scanner's most recent profile (sequence 0 before the first).
+  Profile LatestProfile() const { return hardware_->scanner().LatestProfile(); }
+  /// Every profile with its latched pose; the lossless data path.
+  PairedScans& paired_scans() { return *paired_scans_; }
+  /// Grabs a frame; ABORTED (CAMERA_BUSY) while an operation holds the camera, NOT_FOUND
+  /// (CAMERA_NOT_FOUND) for an unknown id.
+  CameraFrame GrabImage(const std::string& camera_id);
+
+  // --- Commands: the devices' holders are checked first (ABORTED *_BUSY), then the lease
+  // (FAILED_PRECONDITION LEASE_REQUIRED), then the request against the devices; nothing moves
+  // or changes before all of it passed. ---
+
+  /// Validates the target (reach, joint limits, singularities on linear paths, speeds) and
+  /// starts the motion and its move_to operation (holds the robot). Throws before anything
+  /// moves: Error kInvalidArgument naming the field for bad speeds or a linear move to joints,
+  /// DriverError (kOutOfReach, kJointLimit, kSingular, kNotActive, ...) from the robot,
+  /// Error kAborted (ROBOT_BUSY) while another operation holds the robot or a jog runs.
+  /// Cancelling the operation stops the robot.
+  OperationSnapshot StartMoveTo(const MoveRequest& request, const CommandContext& command);
+  /// Hold-to-run jog; Error kAborted (ROBOT_BUSY) while an operation holds the robot.
+  RobotState Jog(const JogCommand& jog, const CommandContext& command);
+  /// Controlled stop; always allowed, with or without the lease. Cancels the operation that
+  /// holds the robot, if any.
+  StopResult Stop();
+  RobotState ResetProtectiveStop(const CommandContext& command);
+  /// Error kAborted (ROBOT_BUSY) while an operation holds the robot.
+  RobotState SetTool(const Pose& T_wrist_tool, const CommandContext& command);
+
+  /// Free-running at `rate_hz`; kInvalidArgument (field `rate_hz`) out of range,
+  /// kFailedPrecondition (SCANNER_RUNNING) when running already, kAborted (SCANNER_BUSY).
+  ScannerMode StartProfileScanner(double rate_hz, const CommandContext& command);
+  ScannerMode StopProfileScanner(const CommandContext& command);
+  /// Stop-and-look: one exposure now (kFailedPrecondition SCANNER_RUNNING while free-running).
+  /// With `wait_for_pose`, also waits for its latched pose (kDeadlineExceeded POSE_TIMEOUT when
+  /// it does not come within the pose timeout).
+  ScanSample TriggerProfile(bool wait_for_pose, const CommandContext& command);
+  /// Validates and starts a scan operation (holds the robot and the scanner).
+  OperationSnapshot StartScan(const ScanRequest& request, const CommandContext& command);
+
+  /// Starts an online copy of the database into data_dir/backups/<backup_id>.sqlite3. An empty
+  /// id becomes "cell-YYYYMMDD-HHMMSS". Throws kInvalidArgument (field `backup_id`) for a bad id
+  /// and kAlreadyExists when that file exists.
+  OperationSnapshot StartBackup(const std::string& backup_id);
+
+  /// Ends the lease, stops accepting work, cancels running operations and waits for them, and
+  /// stops the hardware. Bounded whatever the cell clock does (a paused simulated clock).
+  void Shutdown();
+
+ private:
+  // What the deadman does when a lease ends.
+  void OnLeaseEnd(const std::string& lease_id, LeaseEnd& end);
+  // Checks that no operation holds `device`, then the lease; requires devices_mutex_.
+  void CheckCommand(const CommandContext& command, const std::string& what,
+                    const std::string& device) const;
+  // The detach flag, if the configuration allows it (kFailedPrecondition otherwise).
+  bool Detach(const CommandContext& command) const;
+  // Waits until the robot ends motion `motion_id`; stops it when the operation is cancelled.
+  RobotState WaitForMotion(OperationContext& context, std::uint64_t motion_id,
+                           const std::function<double(const RobotState&)>& progress,
+                           const std::string& what);
+
+  Options options_;
+  SystemTime start_time_;
+  std::mutex database_mutex_;
+  std::unique_ptr<storage::Database> database_;
+  std::string database_path_;
+  std::unique_ptr<CellHardware> hardware_;
+  // Serialises the commands and operation starts that use a device, so that a check of the
+  // holders and the use of the device are one step.
+  mutable std::mutex devices_mutex_;
+  OperationManager operations_;
+  ControlLease lease_;
+  std::unique_ptr<PairedScans> paired_scans_;
+};
+
+}  // namespace cellsrv
