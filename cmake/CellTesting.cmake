@@ -1,7 +1,7 @@
 include(GoogleTest)
 
 # cell_add_test(<name> SOURCES <src>... [LIBS <lib>...] [PROPERTIES <prop> <value>...]):
-# one GoogleTest executable per test file (STYLE.md), each test case discovered by CTest as
+# one GoogleTest executable per test file, each test case discovered by CTest as
 # "<name>.<Suite>.<Case>", so that `ctest -R <name>` selects one file's tests.
 function(cell_add_test name)
   cmake_parse_arguments(arg "" "" "SOURCES;LIBS;PROPERTIES" ${ARGN})

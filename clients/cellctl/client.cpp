@@ -11,6 +11,7 @@
 #include <mutex>
 #include <thread>
 
+#include <fmt/format.h>
 #include <google/protobuf/util/time_util.h>
 
 namespace cellctl {
@@ -258,7 +259,7 @@ int Client::LeaseHold(double seconds) {
   } else {
     std::cout << "lease " << keeper->lease_id() << " granted to " << options_.client_name
               << " (timeout " << keeper->timeout().count() << " ms); holding "
-              << (seconds > 0 ? "for " + std::to_string(seconds) + " s" : "until interrupted")
+              << (seconds > 0 ? fmt::format("for {} s", seconds) : "until interrupted")
               << std::endl;
   }
   const auto until = steady_clock::now() + std::chrono::duration<double>(seconds);
@@ -459,10 +460,17 @@ int Client::RobotJog(const v1::JogRequest& request, double duration_s) {
           break;
         }
         if (now.state().mode() != v1::ROBOT_MODE_JOGGING) {
-          code = Complain("the jog was interrupted: the robot is " +
-                              v1::RobotMode_Name(now.state().mode()) + " (" +
-                              v1::MotionStatus_Name(now.state().motion_status()) + ")",
-                          kExitServerError);
+          // COMPLETED: the jog's own hold (cell time) ran out, e.g. on a simulated clock
+          // faster than real time; anything else is a stop, a fault or a limit.
+          code = Complain(
+              now.state().motion_status() == v1::MOTION_STATUS_COMPLETED
+                  ? "the jog's hold of " + std::to_string(hold.count()) +
+                        " ms (cell time) ran out before its refresh; on a cell clock faster "
+                        "than real time give a longer --hold-ms"
+                  : "the jog was interrupted: the robot is " +
+                        v1::RobotMode_Name(now.state().mode()) + " (" +
+                        v1::MotionStatus_Name(now.state().motion_status()) + ")",
+              kExitServerError);
           break;
         }
         if (const auto status = jog(jogged); !status.ok()) {
@@ -471,6 +479,7 @@ int Client::RobotJog(const v1::JogRequest& request, double duration_s) {
         }
         ++jogs;
       }
+      if (code == kExitOk) std::this_thread::sleep_until(end);  // the last jog holds till then
     } else {
       std::this_thread::sleep_for(hold);  // the one jog runs its hold out
     }

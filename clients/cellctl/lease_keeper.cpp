@@ -62,7 +62,7 @@ grpc::Status LeaseKeeper::Release() {
   return lost_.value_or(grpc::Status::OK);
 }
 
-void LeaseKeeper::EndStream(grpc::Status status) {
+void LeaseKeeper::EndStream(const grpc::Status& status) {
   {
     std::lock_guard lock(mutex_);
     ended_ = true;

@@ -75,7 +75,7 @@ class LeaseKeeper {
   // The stream's thread: grant, heartbeats, release.
   void Run(std::string client_name);
   // Records the end of the stream; requires mutex_ unlocked.
-  void EndStream(grpc::Status status);
+  void EndStream(const grpc::Status& status);
 
   grpc::ClientContext context_;
   std::unique_ptr<

@@ -34,6 +34,7 @@
 // reached.
 
 #include <cstdint>
+#include <iostream>
 #include <map>
 #include <random>
 #include <string>
@@ -68,7 +69,7 @@ const std::map<std::string, cellctl::ScanFormat> kScanFormats = {
 
 }  // namespace
 
-int main(int argc, char** argv) {
+static int Run(int argc, char** argv) {
   cellctl::Options options;
   options.client_name = cellctl::DefaultClientName();
   CLI::App cli{"cellctl: command-line client of the robot cell server"};
@@ -155,7 +156,7 @@ int main(int argc, char** argv) {
       ->required()
       ->check(CLI::IsMember({"x", "y", "z", "rx", "ry", "rz", "j1", "j2", "j3", "j4", "j5", "j6"}));
   robot_jog->add_option("--speed", speed, "signed speed along the axis")->required();
-  robot_jog->add_option("--hold-ms", hold_ms, "how long each jog holds (default 200)")
+  robot_jog->add_option("--hold-ms", hold_ms, "how long each jog holds, cell time (default 200)")
       ->check(CLI::Range(1, 1000));
   robot_jog
       ->add_option("--duration-s", jog_duration_s,
@@ -397,4 +398,13 @@ int main(int argc, char** argv) {
   }
   if (*camera_snapshot) return client.CameraSnapshot(camera_id, camera_out);
   return kExitUsage;
+}
+
+int main(int argc, char** argv) {
+  try {
+    return Run(argc, argv);
+  } catch (const std::exception& e) {
+    std::cerr << "cellctl: " << e.what() << "\n";
+    return 1;
+  }
 }

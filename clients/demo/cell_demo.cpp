@@ -46,6 +46,8 @@ namespace v1 = cell::v1;
 
 // Smallest height range of the colour scale [mm above the lowest measured surface].
 constexpr double kMinHeightScaleMm = 10.0;
+// Height of the tool tip above the surface it sweeps over [mm]: the tool never touches the part.
+constexpr double kTipClearanceMm = 6.0;
 
 struct Failure : std::runtime_error {
   using std::runtime_error::runtime_error;
@@ -133,20 +135,29 @@ class Demo {
     Eigen::Vector3d tangent = FromWire(pts[i + 8]) - FromWire(pts[i - 8]);
     tangent.z() = 0.0;
     tangent.normalize();
-    // Stand-off 84 mm from the edge: the block's top and the table (about 40 mm lower) both lie
-    // in the 80 to 130 mm measuring range, so each profile shows the step.
-    const auto edge_sweep = Sweep(edge + Eigen::Vector3d(0, 0, 84.0), tangent, 60.0);
+    // The tool follows the edge as in execution, its tip 6 mm above it: the laser line, mounted
+    // 20 mm ahead of the tip, crosses the edge in the middle of the 80 to 130 mm measuring
+    // range, so each profile shows the block's top and the fillet rolling off it; the table,
+    // 45 mm lower, lies beyond the range.
+    const auto edge_sweep = Sweep(edge + Eigen::Vector3d(0, 0, kTipClearanceMm), tangent, 60.0);
     const cv::Mat edge_image = RenderSweep(edge_sweep);
     Write("sweep_edge.png", edge_image,
           "edge sweep, " + std::to_string(edge_sweep.size()) + " profiles, coloured by height");
     Write("profile.png", PlotProfile(PickProfile(edge_sweep)),
           "one edge profile, invalid points marked red");
 
-    // --- The ball: sweep across its top, 85 mm above it.
+    // --- The ball: the tool tip 6 mm above its top, the sweep set back by the laser's
+    // look-ahead (its plane's distance ahead of the tip) so that the line passes over the whole
+    // ball while the tip never reaches beyond its top.
     const Eigen::Vector3d ball = FromWire(truth_.ball_center());
     const double radius = truth_.ball_diameter_mm() / 2.0;
+    const double look_ahead_mm = (FromWire(truth_.true_wrist_tool_pose()).inverse() *
+                                  FromWire(truth_.true_wrist_laser_pose()))
+                                     .translation()
+                                     .x();
     const auto ball_sweep =
-        Sweep(ball + Eigen::Vector3d(0, 0, radius + 85.0), Eigen::Vector3d::UnitX(), 40.0);
+        Sweep(ball + Eigen::Vector3d(-look_ahead_mm, 0, radius + kTipClearanceMm),
+              Eigen::Vector3d::UnitX(), 40.0);
     Write("sweep_ball.png", RenderSweep(ball_sweep),
           "ball sweep, " + std::to_string(ball_sweep.size()) + " profiles, coloured by height");
 
@@ -163,8 +174,9 @@ class Demo {
   }
 
  private:
-  // Moves the flange so that the laser frame is at `p_world`, z down, x along `direction`.
-  Eigen::Isometry3d LaserPose(const Eigen::Vector3d& p_world, const Eigen::Vector3d& direction) {
+  // A frame at `p_world`, z down, x along `direction`: the tool pointing down, travelling along
+  // `direction` (the laser, mounted ahead of the tool along its x, leads).
+  Eigen::Isometry3d DownAlong(const Eigen::Vector3d& p_world, const Eigen::Vector3d& direction) {
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
     const Eigen::Vector3d z(0, 0, -1);
     const Eigen::Vector3d x = direction.normalized();
@@ -198,13 +210,14 @@ class Demo {
     }
   }
 
-  // Free-running sweep of `length_mm` centred on `centre` (laser origin) along `direction`.
+  // Free-running sweep of the tool tip over `length_mm` centred on `centre`, along `direction`
+  // (the true tool mounting only says where the tip is, so that it clears the part).
   std::vector<v1::Profile> Sweep(const Eigen::Vector3d& centre, const Eigen::Vector3d& direction,
                                  double length_mm) {
-    const Eigen::Isometry3d T_wrist_laser = FromWire(truth_.true_wrist_laser_pose());
+    const Eigen::Isometry3d T_wrist_tool = FromWire(truth_.true_wrist_tool_pose());
     const Eigen::Vector3d d = direction.normalized();
     auto wrist_at = [&](const Eigen::Vector3d& p) {
-      return LaserPose(p, d) * T_wrist_laser.inverse();
+      return DownAlong(p, d) * T_wrist_tool.inverse();
     };
     MoveTo(wrist_at(centre - d * length_mm / 2), false, 0.0);
     {

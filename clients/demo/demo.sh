@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The main job, scripted: start cell-server on a free loopback port with a fresh data directory,
-# call it with cellctl, and shut it down cleanly with SIGTERM.
+# call it with cellctl, and shut it down cleanly with SIGTERM. Every cellctl command that moves
+# the robot takes the cell's control lease for as long as it runs (as client "demo.sh"); cell-demo
+# holds its own for the sweeps.
 # Usage: clients/demo/demo.sh [build-dir]   (make demo runs it after building)
 set -euo pipefail
 build=$(cd "${1:-build}" && pwd)
-server="$build/server/cell-server"
+server="$build/server/app/cell-server"
 cellctl="$build/clients/cellctl/cellctl"
 work=$(mktemp -d)
 trap 'kill "$pid" 2>/dev/null || true; rm -rf "$work"' EXIT
@@ -21,6 +23,7 @@ for _ in $(seq 1 100); do
 done
 [ -s "$work/address" ] || { echo "demo: cell-server did not become ready in 10 s" >&2; exit 1; }
 export CELLCTL_ADDRESS=$(cat "$work/address")
+lease=(--client-name demo.sh)
 echo "== cell-server is listening on $CELLCTL_ADDRESS"
 
 echo "== cellctl health"
@@ -38,16 +41,18 @@ echo "== cellctl ops list"
 echo "== cellctl robot state (what the controller reports: nominal kinematics)"
 "$cellctl" robot state
 echo "== cellctl robot move: a joint move, then a 40 mm straight line of the tool"
-"$cellctl" robot move --joints-deg 0,20,100,0,60,0 --speed-fraction 0.5
+"$cellctl" "${lease[@]}" robot move --joints-deg 0,20,100,0,60,0 --speed-fraction 0.5
 pose=$("$cellctl" --json robot state | /usr/bin/python3 -c '
 import json, sys
 p = json.load(sys.stdin)["state"]["baseToolPose"]
 x, o = p["position"], p["orientation"]
 print(",".join(str(v) for v in (x.get("xMm", 0), x.get("yMm", 0) - 40, x.get("zMm", 0),
                                  o.get("w", 0), o.get("x", 0), o.get("y", 0), o.get("z", 0))))')
-"$cellctl" robot move --pose "$pose" --linear --speed-mm-per-s 100
+"$cellctl" "${lease[@]}" robot move --pose "$pose" --linear --speed-mm-per-s 100
 echo "== cellctl robot move to an unreachable pose: refused before any motion"
-"$cellctl" robot move --pose 2000,0,0,1,0,0,0 || echo "(refused, exit $?)"
+"$cellctl" "${lease[@]}" robot move --pose 2000,0,0,1,0,0,0 || echo "(refused, exit $?)"
+echo "== cellctl lease status (each move held the control lease while it ran, then released it)"
+"$cellctl" lease status
 echo "== cellctl sim truth (mock cell only: where the arm really is)"
 "$cellctl" sim truth
 

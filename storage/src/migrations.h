@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-namespace SQLite {
+namespace SQLite {  // NOLINT(readability-identifier-naming): SQLiteCpp's namespace
 class Database;
 }  // namespace SQLite
 

@@ -354,11 +354,36 @@ def test_cellctl_detached_move_is_refused_by_default(cell_server: ServerProcess)
     assert "(reason DETACH_NOT_ALLOWED)" in run.stderr, run.stderr
 
 
+def test_cellctl_detached_move_outlives_its_lease(tmp_path: Path) -> None:
+    config = write_mock_cell_config(tmp_path / "mock-cell.toml", REAL_TIME_FACTOR)
+    with ServerProcess(binary("CELL_SERVER"), tmp_path / "data", tmp_path, extra_args=[
+            "--mock-cell-config", str(config), "--allow-detached-operations"]) as server:
+        with CellClient(server.address) as cell:
+            start = list(cell.get_robot_state().state.joint_positions_deg)
+            far = [q + (30.0 if i == 0 else 0.0) for i, q in enumerate(start)]
+            run = cellctl("--address", server.address, "--json", "--client-name", "e2e-mes",
+                          "robot", "move", "--joints-deg", joints_arg(far), "--speed-fraction",
+                          "0.05", "--detach", "--no-wait")
+            assert run.returncode == 0, run.stderr
+            op = json.loads(run.stdout)
+            assert op["metadata"]["detached"] is True and op["done"] is False
+            state = cell.get_cell_state()
+            assert not state.HasField("lease"), "cellctl kept the lease"
+            assert state.last_lease_end.client_name == "e2e-mes"
+            assert list(state.last_lease_end.cancelled_operations) == []
+            done = cell.wait_operation(op["name"], timeout_s=60)
+            assert done.done and done.WhichOneof("result") == "response", done.error
+    assert server.returncode == 0
+
+
 def test_cellctl_robot_jog_for_a_duration_then_stops(
         cell_server: ServerProcess, cell: CellClient) -> None:
     before = cell.get_robot_state().state.base_tool_pose.position.z_mm
+    # The jog's hold is cell time: at 5 x real time 1000 ms hold 200 ms of wall time, longer than
+    # cellctl's 100 ms between refreshes (the default 200 ms would run out; see below).
     run = cellctl("--address", cell_server.address, "--client-name", "e2e-jogger", "robot",
-                  "jog", "--frame", "base", "--axis", "z", "--speed", "5", "--duration-s", "0.5")
+                  "jog", "--frame", "base", "--axis", "z", "--speed", "5", "--duration-s", "0.5",
+                  "--hold-ms", "1000")
     assert run.returncode == 0, (run.stdout, run.stderr)
     jogs = int(re.search(r"jogged\s+(\d+) command", run.stdout).group(1))
     assert 4 <= jogs <= 7, run.stdout  # every ~100 ms for 0.5 s
@@ -369,6 +394,16 @@ def test_cellctl_robot_jog_for_a_duration_then_stops(
     assert 5.0 < after - before < 15.0, (before, after)
     end = cell.get_cell_state().last_lease_end
     assert end.client_name == "e2e-jogger"
+
+
+def test_cellctl_robot_jog_whose_hold_runs_out_between_refreshes_fails(
+        cell_server: ServerProcess, cell: CellClient) -> None:
+    run = cellctl("--address", cell_server.address, "robot", "jog", "--frame", "base", "--axis",
+                  "z", "--speed", "-5", "--duration-s", "0.5")
+    assert run.returncode == 1, (run.stdout, run.stderr)
+    assert "ran out before its refresh" in run.stderr and "--hold-ms" in run.stderr
+    wait_until(lambda: cell.get_robot_state().state.mode == robot_service_pb2.ROBOT_MODE_IDLE,
+               10.0, "the jog did not end")
 
 
 def test_cellctl_state_shows_the_device_holds_and_the_lease(

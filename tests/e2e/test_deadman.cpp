@@ -61,13 +61,11 @@ pid_t Spawn(const std::vector<std::string>& args, const fs::path& log) {
 // A real cell-server on a free port with the default mock cell (real time).
 class ServerProcess {
  public:
-  explicit ServerProcess(const fs::path& work, std::vector<std::string> extra = {})
-      : work_(work) {
+  explicit ServerProcess(const fs::path& work, std::vector<std::string> extra = {}) : work_(work) {
     fs::create_directories(work_);
     const std::string ready = (work_ / "address").string();
-    std::vector<std::string> args = {CELL_SERVER_EXE, "--listen",     "127.0.0.1:0",
-                                     "--data-dir",    (work_ / "var"), "--ready-file",
-                                     ready};
+    std::vector<std::string> args = {CELL_SERVER_EXE, "--listen",     "127.0.0.1:0", "--data-dir",
+                                     (work_ / "var"), "--ready-file", ready};
     args.insert(args.end(), extra.begin(), extra.end());
     pid_ = Spawn(args, work_ / "server.log");
     for (int i = 0; i < 300 && address_.empty() && pid_ > 0; ++i) {
@@ -207,17 +205,16 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
   const double timeout_s = 0.2;
   const v1::Pose home = Robot(server).base_tool_pose();
   v1::Pose far = home;
-  far.mutable_position()->set_x_mm(home.position().x_mm() + 40.0);
+  far.mutable_position()->set_x_mm(home.position().x_mm() + 60.0);
 
   // The stop ramp at the trials' speed, measured the same way: the test stops a jog itself.
   double ramp_s = 0.0;
   for (int i = 0; i < 3; ++i) {
     const std::string name = "ramp-" + std::to_string(i);
-    const pid_t pid =
-        Spawn({CELLCTL_EXE, "--address", server.address(), "--client-name", name, "robot", "jog",
-               "--frame", "base", "--axis", "x", "--speed", i % 2 ? "-30" : "30", "--duration-s",
-               "1"},
-              work_ / "cellctl.log");
+    const pid_t pid = Spawn(
+        {CELLCTL_EXE, "--address", server.address(), "--client-name", name, "robot", "jog",
+         "--frame", "base", "--axis", "x", "--speed", i % 2 ? "-30" : "30", "--duration-s", "1"},
+        work_ / "cellctl.log");
     ASSERT_GT(pid, 0);
     std::this_thread::sleep_for(milliseconds(600));
     grpc::ClientContext context;
@@ -239,7 +236,18 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
   double worst_s = 0.0;
   int jog_trials = 0;
   int move_trials = 0;
+  const auto go_home = [&] {
+    const pid_t pid =
+        Spawn({CELLCTL_EXE, "--address", server.address(), "--client-name", "home", "robot", "move",
+               "--linear", "--speed-mm-per-s", "100", "--pose", PoseArg(home)},
+              work_ / "cellctl.log");
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    return WIFEXITED(status) && WEXITSTATUS(status) == 0;
+  };
   for (int trial = 0; trial < 100; ++trial) {
+    // Every trial starts at home, so each jog and each move lasts longer than the latest kill.
+    ASSERT_TRUE(go_home()) << "trial " << trial << ": could not return home (see cellctl.log)";
     const bool jog = trial % 2 == 0;
     const std::string name = "deadman-" + std::to_string(trial);
     std::vector<std::string> args = {CELLCTL_EXE, "--address", server.address(), "--client-name",
@@ -252,10 +260,11 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
       args.push_back("--duration-s");
       args.push_back("5");
     } else {
+      // 60 mm at 30 mm/s: 2 s of motion, longer than the latest kill.
       for (const char* a : {"robot", "move", "--linear", "--speed-mm-per-s", "30", "--pose"}) {
         args.push_back(a);
       }
-      args.push_back(PoseArg(trial % 4 == 1 ? far : home));
+      args.push_back(PoseArg(far));
     }
     const pid_t pid = Spawn(args, work_ / "cellctl.log");
     ASSERT_GT(pid, 0);
@@ -292,8 +301,8 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
     ASSERT_GT(rest, 0) << "trial " << trial << ": the robot never came to rest";
     const double took = rest - heartbeat;
     worst_s = std::max(worst_s, took);
-    EXPECT_LE(took, bound_s) << "trial " << trial << (jog ? " (jog)" : " (move)")
-                             << ": at rest " << took << " s after the last heartbeat";
+    EXPECT_LE(took, bound_s) << "trial " << trial << (jog ? " (jog)" : " (move)") << ": at rest "
+                             << took << " s after the last heartbeat";
     if (!jog) {
       // The move ended CANCELLED with the reason.
       ASSERT_EQ(end.cancelled_operations_size(), 1) << trial;
@@ -317,10 +326,10 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
   EXPECT_EQ(recorder.gaps(), 0u);
   RecordProperty("worst_ms", static_cast<int>(worst_s * 1000.0));
   RecordProperty("bound_ms", static_cast<int>(bound_s * 1000.0));
-  std::printf("deadman: %d jog and %d move trials, worst %.1f ms from the last heartbeat to rest "
-              "(bound %.1f ms = lease timeout %.0f ms + stop ramp %.1f ms + one cycle)\n",
-              jog_trials, move_trials, worst_s * 1e3, bound_s * 1e3, timeout_s * 1e3,
-              ramp_s * 1e3);
+  std::printf(
+      "deadman: %d jog and %d move trials, worst %.1f ms from the last heartbeat to rest "
+      "(bound %.1f ms = lease timeout %.0f ms + stop ramp %.1f ms + one cycle)\n",
+      jog_trials, move_trials, worst_s * 1e3, bound_s * 1e3, timeout_s * 1e3, ramp_s * 1e3);
 }
 
 TEST_F(DeadmanTest, SigtermWithAMoveOnAPausedClockEndsWithinTheDrain) {
@@ -328,10 +337,9 @@ TEST_F(DeadmanTest, SigtermWithAMoveOnAPausedClockEndsWithinTheDrain) {
   ASSERT_FALSE(server.address().empty()) << "cell-server did not start";
   v1::Pose target = Robot(server).base_tool_pose();
   target.mutable_position()->set_x_mm(target.position().x_mm() + 100.0);
-  const pid_t client =
-      Spawn({CELLCTL_EXE, "--address", server.address(), "robot", "move", "--linear",
-             "--speed-mm-per-s", "10", "--pose", PoseArg(target)},
-            work_ / "cellctl.log");
+  const pid_t client = Spawn({CELLCTL_EXE, "--address", server.address(), "robot", "move",
+                              "--linear", "--speed-mm-per-s", "10", "--pose", PoseArg(target)},
+                             work_ / "cellctl.log");
   ASSERT_GT(client, 0);
   const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(10);
   while (State(server).motion_operation().empty() && std::chrono::steady_clock::now() < give_up) {

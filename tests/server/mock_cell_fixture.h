@@ -88,8 +88,8 @@ class TestLease {
  private:
   std::unique_ptr<cell::v1::CellService::Stub> stub_;
   grpc::ClientContext context_;
-  std::unique_ptr<grpc::ClientReaderWriter<cell::v1::KeepControlRequest,
-                                           cell::v1::KeepControlResponse>>
+  std::unique_ptr<
+      grpc::ClientReaderWriter<cell::v1::KeepControlRequest, cell::v1::KeepControlResponse>>
       stream_;
   std::string lease_id_;
   grpc::Status status_;
@@ -116,10 +116,10 @@ class MockCellApiTest : public ::testing::Test {
     config.real_time_factor = real_time_factor_;
     auto hardware = std::make_unique<MockHardware>(config);
     mock_ = &hardware->mock();
-    cell_ = std::make_unique<Cell>(options_, storage::Database::Open(":memory:"),
-                                   std::move(hardware));
-    server_ = std::make_unique<ApiServer>(*cell_, "127.0.0.1:0",
-                                          std::vector{SimServiceFactory(*mock_)});
+    cell_ =
+        std::make_unique<Cell>(options_, storage::Database::Open(":memory:"), std::move(hardware));
+    server_ =
+        std::make_unique<ApiServer>(*cell_, "127.0.0.1:0", std::vector{SimServiceFactory(*mock_)});
     channel_ = server_->InProcessChannel();
     cell_stub_ = cell::v1::CellService::NewStub(channel_);
     robot_stub_ = cell::v1::RobotService::NewStub(channel_);

@@ -5,6 +5,10 @@ every failed call. It carries one ``google.rpc.ErrorInfo`` whose ``reason`` is a
 word (``INVALID_RESOURCE_NAME``, ``REQUIRED_FIELD_MISSING``, ...), whose ``domain`` is
 ``cell.v1`` and whose ``metadata["field"]`` names the offending request field, if any.
 Failed operations carry the same ``google.rpc.Status`` in ``Operation.error``.
+
+The control lease's reasons, for example: ``LEASE_REQUIRED`` (a command without the lease),
+``LEASE_HELD`` (another client holds it; the message names the holder), ``LEASE_EXPIRED``
+(heartbeats came late), and ``LEASE_ENDED`` on an operation cancelled because its lease ended.
 """
 
 from __future__ import annotations

@@ -593,9 +593,9 @@ namespace {
 // `config` with the arm's physical tool set to the true tool mounting.
 MockCellConfig WithTrueToolMounting(MockCellConfig config) {
   AsConfigurationError("tool mounting", [&] {
-    config.robot.physical_T_wrist_tool = Pose::FromIsometry(TrueToolMounting(
-        config.nominal_T_wrist_tool.ToIsometry(), config.tool_mounting_error,
-        SeedOr(config.tool_mounting_seed, config.seed, "robot.tool.mounting")));
+    config.robot.physical_T_wrist_tool = Pose::FromIsometry(
+        TrueToolMounting(config.nominal_T_wrist_tool.ToIsometry(), config.tool_mounting_error,
+                         SeedOr(config.tool_mounting_seed, config.seed, "robot.tool.mounting")));
   });
   return config;
 }
@@ -713,7 +713,7 @@ void MockCell::PlacePart(const Eigen::Isometry3d& T_world_part) {
 Eigen::Isometry3d MockCell::PlacePartRandomly(std::uint64_t seed) {
   RandomPlacementSettings random = config_.scene.placement.random_settings;
   random.table_height_mm = config_.scene.table.height_mm;
-  const Eigen::Isometry3d T_world_part = RandomPartPose(random, seed);
+  Eigen::Isometry3d T_world_part = RandomPartPose(random, seed);
   PlacePart(T_world_part);
   return T_world_part;
 }

@@ -76,8 +76,8 @@ CellDuration SettleTime(const SimRobotSettings& settings, const ArmSpec& arm) {
       }
       sum_mm_per_s2 += arm.limits.max_accel_rad_per_s2[j] * lever_mm;
     }
-    const double amplitude_mm = 4.0 * servo.vibration_gain * sum_mm_per_s2 /
-                                (omega * omega * std::sqrt(1.0 - zeta * zeta));
+    const double amplitude_mm =
+        4.0 * servo.vibration_gain * sum_mm_per_s2 / (omega * omega * std::sqrt(1.0 - zeta * zeta));
     if (amplitude_mm > kVibrationBudgetMm) {
       vibration_s = std::log(amplitude_mm / kVibrationBudgetMm) / (zeta * omega);
     }
@@ -85,7 +85,8 @@ CellDuration SettleTime(const SimRobotSettings& settings, const ArmSpec& arm) {
   double offset_s = 0.0;
   const double offset_mm = 2.0 * 5.0 * settings.repeatability.rp_mm / kRpPerSigma;
   if (offset_mm > kOffsetBudgetMm) {
-    offset_s = settings.repeatability.settle_time_constant_s * std::log(offset_mm / kOffsetBudgetMm);
+    offset_s =
+        settings.repeatability.settle_time_constant_s * std::log(offset_mm / kOffsetBudgetMm);
   }
   const double cycles = std::ceil(std::max(vibration_s, offset_s) / kCycleS);
   return SimClock::kCycle * static_cast<std::int64_t>(cycles);

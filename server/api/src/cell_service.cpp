@@ -49,8 +49,7 @@ grpc::Status CellServiceImpl::BackupDatabase(grpc::ServerContext*,
 
 grpc::Status CellServiceImpl::KeepControl(
     grpc::ServerContext* context,
-    grpc::ServerReaderWriter<cell::v1::KeepControlResponse, cell::v1::KeepControlRequest>*
-        stream) {
+    grpc::ServerReaderWriter<cell::v1::KeepControlResponse, cell::v1::KeepControlRequest>* stream) {
   return Handle("CellService.KeepControl", ctx_.gate, [&] {
     ControlLease& lease = ctx_.cell.lease();
     cell::v1::KeepControlRequest request;

@@ -19,7 +19,8 @@ void OperationResults::Add(std::type_index type, Packer packer) {
 void OperationResults::CheckCovers(const std::vector<OperationKind>& kinds) const {
   std::vector<std::string> missing;
   for (const auto& k : kinds) {
-    if (!Has(k.result_type)) missing.push_back(fmt::format("{} ({})", k.kind, k.result_type.name()));
+    if (!Has(k.result_type))
+      missing.push_back(fmt::format("{} ({})", k.kind, k.result_type.name()));
   }
   if (!missing.empty()) {
     throw Error(ErrorCode::kInternal, "UNREGISTERED_RESULT",
@@ -54,8 +55,8 @@ cell::v1::Operation OperationResults::ToProto(const OperationSnapshot& op) const
     // CheckCovers at start-up makes this unreachable; say so rather than send nothing.
     *out.mutable_error() = ToRpcStatus(
         {ErrorCode::kInternal, "UNREGISTERED_RESULT",
-         fmt::format("operation {} of kind {} has a result of type {} with no wire form",
-                     op.name(), op.kind, op.response.type().name()),
+         fmt::format("operation {} of kind {} has a result of type {} with no wire form", op.name(),
+                     op.kind, op.response.type().name()),
          ""});
     return out;
   }

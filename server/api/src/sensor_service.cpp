@@ -119,6 +119,9 @@ grpc::Status SensorServiceImpl::StreamScan(
   return Handle("SensorService.StreamScan", ctx_.gate, [&] {
     const std::int64_t limit = StreamLimit(request->max_messages());
     PairedScans::Reader reader = ctx_.cell.paired_scans().OpenReader();
+    // The reader is open: a client that waits for the initial metadata knows that every profile
+    // from now on will reach it (before it starts a scan, say).
+    writer->SendInitialMetadata();
     std::int64_t sent = 0;
     while (!context->IsCancelled()) {
       if (ctx_.cell.operations().shutting_down()) ThrowShuttingDown("the scan stream");

@@ -21,7 +21,7 @@ OperationResults ApiServer::StandardResults() {
 }
 
 ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
-                     std::vector<ServiceFactory> extra_services)
+                     const std::vector<ServiceFactory>& extra_services)
     : cell_(cell), results_(StandardResults()) {
   // A result without a wire form fails here, at start-up, not in a client's call.
   results_.CheckCovers(Cell::OperationKinds());

@@ -21,10 +21,10 @@ CommandContext CommandFrom(const grpc::ServerContext& context) {
   if (detach == "true" || detach == "1") {
     command.detach = true;
   } else if (!detach.empty() && detach != "false" && detach != "0") {
-    throw Error(ErrorCode::kInvalidArgument, "INVALID_METADATA",
-                fmt::format("metadata {} must be true or false, got '{}'", kLeaseDetachMetadata,
-                            detach),
-                kLeaseDetachMetadata);
+    throw Error(
+        ErrorCode::kInvalidArgument, "INVALID_METADATA",
+        fmt::format("metadata {} must be true or false, got '{}'", kLeaseDetachMetadata, detach),
+        kLeaseDetachMetadata);
   }
   return command;
 }
@@ -39,9 +39,9 @@ std::int64_t StreamLimit(std::int64_t max_messages) {
 }
 
 void ThrowShuttingDown(const std::string& what) {
-  throw Error(ErrorCode::kUnavailable, "SHUTTING_DOWN",
-              fmt::format("the server is shutting down; {} ended (call again after it restarts)",
-                          what));
+  throw Error(
+      ErrorCode::kUnavailable, "SHUTTING_DOWN",
+      fmt::format("the server is shutting down; {} ended (call again after it restarts)", what));
 }
 
 }  // namespace cellsrv::api

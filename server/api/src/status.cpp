@@ -96,7 +96,7 @@ std::string ParseResourceName(const std::string& value, const std::string& colle
                 fmt::format("{} must look like '{}/{{id}}', got '{}'", field, collection, value),
                 field);
   }
-  const std::string id = value.substr(prefix.size());
+  std::string id = value.substr(prefix.size());
   if (!storage::IsValidResourceId(id)) {
     throw Error(ErrorCode::kInvalidArgument, "INVALID_RESOURCE_NAME",
                 fmt::format("{} '{}' is malformed: the id after '{}' must match "

@@ -56,16 +56,11 @@ void LoadConfigFile(const std::string& path, ServerConfig& config) {
     throw std::runtime_error(fmt::format("{}:{}:{}: {}", path, e.source().begin.line,
                                          e.source().begin.column, e.description()));
   }
-  static const char* kKnown[] = {"listen_address",
-                                 "data_dir",
-                                 "cell_kind",
-                                 "log_level",
-                                 "shutdown_drain_ms",
-                                 "ready_file",
-                                 "mock_cell_config",
-                                 "lease_timeout_ms",
-                                 "allow_detached_operations",
-                                 "scan_pose_timeout_ms"};
+  static const char* kKnown[] = {
+      "listen_address",      "data_dir",          "cell_kind",
+      "log_level",           "shutdown_drain_ms", "ready_file",
+      "mock_cell_config",    "lease_timeout_ms",  "allow_detached_operations",
+      "scan_pose_timeout_ms"};
   for (const auto& [key, value] : table) {
     bool known = false;
     for (const char* k : kKnown) known = known || key.str() == k;

@@ -6,10 +6,10 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cellsrv/cell/version.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/errors.h"
 #include "cellsrv/storage/resources.h"
-#include "cellsrv/cell/version.h"
 
 namespace cellsrv {
 
@@ -238,10 +238,10 @@ ScanSample Cell::TriggerProfile(bool wait_for_pose, const CommandContext& comman
   }
   if (!wait_for_pose) return ScanSample{std::move(profile), std::nullopt};
   // The pose timeout is cell time; bound the wait in wall time too (a paused clock).
-  const auto wall_bound = std::chrono::steady_clock::now() +
-                          std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                              options_.scans.pose_timeout) +
-                          std::chrono::seconds(5);
+  const auto wall_bound =
+      std::chrono::steady_clock::now() +
+      std::chrono::duration_cast<std::chrono::steady_clock::duration>(options_.scans.pose_timeout) +
+      std::chrono::seconds(5);
   std::optional<ScanSample> sample = paired_scans_->WaitForSequence(profile.sequence, wall_bound);
   if (!sample || !sample->pose) {
     throw Error(ErrorCode::kDeadlineExceeded, "POSE_TIMEOUT",

@@ -40,10 +40,10 @@ const char* LeaseEndReasonName(LeaseEndReason reason) {
 ControlLease::ControlLease(Clock& clock, LeaseSettings settings, OnEnd on_end)
     : clock_(clock), settings_(settings), on_end_(std::move(on_end)) {
   if (settings_.timeout <= std::chrono::milliseconds(0)) {
-    throw Error(ErrorCode::kInvalidArgument, "INVALID_LEASE_TIMEOUT",
-                fmt::format("the lease timeout must be positive, got {} ms",
-                            settings_.timeout.count()),
-                "lease_timeout_ms");
+    throw Error(
+        ErrorCode::kInvalidArgument, "INVALID_LEASE_TIMEOUT",
+        fmt::format("the lease timeout must be positive, got {} ms", settings_.timeout.count()),
+        "lease_timeout_ms");
   }
   watchdog_ = std::thread([this] { Watch(); });
 }
@@ -115,9 +115,8 @@ void ControlLease::EndLocked(std::unique_lock<std::mutex>& lock, LeaseEndReason 
 void ControlLease::Require(const std::string& lease_id, const std::string& command) const {
   std::lock_guard lock(mutex_);
   if (!lease_id.empty() && lease_id == lease_id_) return;
-  const std::string who =
-      lease_id_.empty() ? std::string("nobody holds it")
-                        : fmt::format("'{}' holds it", holder_.client_name);
+  const std::string who = lease_id_.empty() ? std::string("nobody holds it")
+                                            : fmt::format("'{}' holds it", holder_.client_name);
   throw Error(ErrorCode::kFailedPrecondition, "LEASE_REQUIRED",
               fmt::format("{} needs the cell's control lease ({}): take it with "
                           "CellService.KeepControl and send its id as metadata 'cell-lease-id'{}",

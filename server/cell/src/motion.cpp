@@ -145,8 +145,7 @@ OperationSnapshot Cell::StartMoveTo(const MoveRequest& request, const CommandCon
           MoveResult result;
           result.final_state = WaitForMotion(context, motion_id, progress, "the move");
           result.position_error_mm =
-              to_pose ? (result.final_state.T_base_tool.position_mm - target_position).norm()
-                      : 0.0;
+              to_pose ? (result.final_state.T_base_tool.position_mm - target_position).norm() : 0.0;
           return result;
         });
   } catch (...) {
@@ -211,7 +210,7 @@ OperationSnapshot Cell::StartScan(const ScanRequest& request, const CommandConte
           result.first_sequence = first_sequence;
           CellTime first_time{};
           CellTime last_time{};
-          const auto consume = [&](std::vector<ScanSample> samples) {
+          const auto consume = [&](const std::vector<ScanSample>& samples) {
             for (const ScanSample& sample : samples) {
               if (sample.profile.sequence < first_sequence) continue;
               if (result.profile_count == 0) first_time = sample.profile.mid_exposure();
@@ -236,11 +235,12 @@ OperationSnapshot Cell::StartScan(const ScanRequest& request, const CommandConte
           // The last profiles wait for their latched poses (late, up to the pose timeout).
           const std::uint64_t last_sequence = scan_head.LatestProfile().sequence;
           context.ReportProgress("pairing the last profiles", 95.0);
-          const CellTime pose_deadline = hardware_->clock().now() + pose_timeout;
+          // PairedScans gives every profile up after the pose timeout, so by twice that (cell
+          // time) the last one has come through, paired or not.
+          const CellTime pairing_deadline = hardware_->clock().now() + 2 * pose_timeout;
           while (result.last_sequence < last_sequence) {
             context.ThrowIfCancelled("the scan");
-            if (context.shutting_down() || hardware_->clock().now() > pose_deadline +
-                                                                          pose_timeout) {
+            if (context.shutting_down() || hardware_->clock().now() > pairing_deadline) {
               throw Error(ErrorCode::kDeadlineExceeded, "SCAN_INCOMPLETE",
                           fmt::format("the scan's last profiles ({} to {}) did not come through "
                                       "the pairing in time",

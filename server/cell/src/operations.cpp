@@ -137,10 +137,10 @@ OperationSnapshot OperationManager::Start(const StartOptions& options, Body body
         context.ReportProgress("running", 0.0);
         response = body(context);
         if (response.type() != entry->state.result_type) {
-          throw Error(ErrorCode::kInternal, "RESULT_TYPE_MISMATCH",
-                      fmt::format("operation kind '{}' returned a {} instead of a {}",
-                                  entry->state.kind, response.type().name(),
-                                  entry->state.result_type.name()));
+          throw Error(
+              ErrorCode::kInternal, "RESULT_TYPE_MISMATCH",
+              fmt::format("operation kind '{}' returned a {} instead of a {}", entry->state.kind,
+                          response.type().name(), entry->state.result_type.name()));
         }
       } catch (...) {
         error = DescribeCurrentException();

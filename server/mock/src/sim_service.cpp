@@ -256,10 +256,10 @@ grpc::Status SimServiceImpl::InjectScannerFault(grpc::ServerContext*,
         throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING", "fault is required",
                     "fault");
       default:
-        throw Error(ErrorCode::kInvalidArgument, "INVALID_ENUM",
-                    fmt::format("fault {} is not a ScannerFault",
-                                static_cast<int>(request->fault())),
-                    "fault");
+        throw Error(
+            ErrorCode::kInvalidArgument, "INVALID_ENUM",
+            fmt::format("fault {} is not a ScannerFault", static_cast<int>(request->fault())),
+            "fault");
     }
   });
 }

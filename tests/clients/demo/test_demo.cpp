@@ -1,8 +1,9 @@
 // The sensor demo end to end: starts a real cell-server on the mock cell, runs cell-demo against
 // it, and checks that every picture it writes is a valid PNG of the right size that shows what
-// it should: the edge sweep has the height step of the part's edge, the tool tip is dark
-// against the bright background in both tool cameras where projecting the true tip with the
-// true camera model puts it, and the overhead camera shows the part brighter than the table.
+// it should: the edge sweep measures the part's top up to its edge and nothing beyond it (the
+// table is out of range there), the tool tip is dark against the bright background in both tool
+// cameras where projecting the true tip with the true camera model puts it, and the overhead
+// camera shows the part brighter than the table.
 
 #include <signal.h>
 #include <spawn.h>
@@ -129,24 +130,30 @@ TEST_F(DemoTest, WritesThePicturesAndEachShowsWhatItShould) {
     ASSERT_TRUE(sim->GetSensorTruth(&context, {}, &truth).ok());
   }
 
-  // The edge sweep: the block's top (high, red end of the scale) and the table 40 mm lower
-  // (blue end) each cover a large part of the picture.
+  // The edge sweep, the tool following the edge with the laser 20 mm ahead: the laser line
+  // crosses the edge mid-range, so the block's top and fillet (the sensor columns on the
+  // block's side, the right of the picture) are measured and coloured, while the table beyond
+  // the edge, 45 mm lower, is out of range (black, the left of the picture).
   {
     const cv::Mat sweep = Read("sweep_edge.png");
     ASSERT_EQ(sweep.type(), CV_8UC3);
     EXPECT_EQ(sweep.cols, 1280);
     EXPECT_GE(sweep.rows, 400);
-    int high = 0, low = 0;
+    int measured = 0, left_black = 0, right_measured = 0;
     for (int r = 0; r < sweep.rows; ++r) {
       for (int c = 0; c < sweep.cols; ++c) {
-        const cv::Vec3b bgr = sweep.at<cv::Vec3b>(r, c);
-        if (bgr[2] > 150 && bgr[0] < 80) ++high;
-        if (bgr[0] > 100 && bgr[2] < 60 && bgr[1] < 60) ++low;
+        const bool black = sweep.at<cv::Vec3b>(r, c) == cv::Vec3b(0, 0, 0);
+        measured += !black;
+        if (c < sweep.cols / 3) left_black += black;
+        if (c >= sweep.cols - sweep.cols / 3) right_measured += !black;
       }
     }
     const double n = static_cast<double>(sweep.total());
-    EXPECT_GT(high / n, 0.2) << "block top";
-    EXPECT_GT(low / n, 0.2) << "table";
+    const double third = static_cast<double>(sweep.rows) * (sweep.cols / 3);
+    EXPECT_GT(measured / n, 0.3) << "block top and fillet";
+    EXPECT_LT(measured / n, 0.8) << "the table beyond the edge is out of range";
+    EXPECT_GT(left_black / third, 0.7) << "table side";
+    EXPECT_GT(right_measured / third, 0.9) << "block side";
   }
   {
     const cv::Mat ball = Read("sweep_ball.png");

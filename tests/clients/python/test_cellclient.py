@@ -423,13 +423,14 @@ def test_robot_state_and_its_stream(cell: CellClient) -> None:
 
 def test_jog_under_the_lease_moves_and_stops(cell: CellClient) -> None:
     before = cell.get_robot_state().state.base_tool_pose.position.z_mm
+    # The hold is cell time: 1 s is 200 ms of wall time here, four refreshes' worth.
     with cell.lease("pytest-jogger"):
-        cell.jog("BASE", linear_mm_per_s=(0.0, 0.0, 20.0), hold_ms=300)
+        cell.jog("BASE", linear_mm_per_s=(0.0, 0.0, 20.0), hold_ms=1000)
         wait_until(lambda: cell.get_robot_state().state.mode == robot_service_pb2.ROBOT_MODE_JOGGING,
                    5.0, "the robot did not jog")
         for _ in range(5):
             time.sleep(0.05)
-            cell.jog("BASE", linear_mm_per_s=(0.0, 0.0, 20.0), hold_ms=300)
+            cell.jog("BASE", linear_mm_per_s=(0.0, 0.0, 20.0), hold_ms=1000)
         cell.stop()
         wait_until(lambda: cell.get_robot_state().state.mode == robot_service_pb2.ROBOT_MODE_IDLE,
                    10.0, "the jog did not stop")

@@ -37,9 +37,9 @@ RATE_HZ = 200.0
 PROFILES = 2000
 SPEED_MM_PER_S = 20.0  # profiles 0.1 mm apart
 CYCLE_NS = 4_000_000  # the mock cell's controller cycle
-#: The nominal laser mounting T_wrist_laser (deploy/mock-cell.toml [scanner.mounting]), used as
-#: the tool so that tool poses are laser poses.
-WRIST_LASER = (0.0, 60.0, 40.0, 1.0, 0.0, 0.0, 0.0)
+#: The tool T_wrist_tool for the sweep: any tool does for the pairing checks; this one keeps the
+#: sweep below clear of the table and within reach.
+SWEEP_TOOL = (0.0, 60.0, 40.0, 1.0, 0.0, 0.0, 0.0)
 #: The laser pointing straight down, its x along base +y: R = [[0,1,0],[1,0,0],[0,0,-1]].
 DOWN = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)
 SWEEP_START = (400.0, -160.0, 105.0)
@@ -155,7 +155,7 @@ def quaternion_distance(a: Sequence[float], b: Sequence[float]) -> float:
 def test_stream_scan_pairs_every_profile_through_latency_spikes(cell: CellClient) -> None:
     wall_start = time.monotonic()
     with cell.lease("pytest-paired-scans") as lease:
-        cell.set_tool(WRIST_LASER)
+        cell.set_tool(SWEEP_TOOL)
         wait_done(cell, cell.move_to(base_tool_pose=laser_pose(SWEEP_START),
                                      speed_fraction=0.5).name)
         before = latest_sequence(cell)
@@ -273,7 +273,7 @@ def test_stream_scan_pairs_every_profile_through_latency_spikes(cell: CellClient
 
 def test_scan_operation_and_stream_scan_agree(cell: CellClient) -> None:
     with cell.lease("pytest-scan-op"):
-        cell.set_tool(WRIST_LASER)
+        cell.set_tool(SWEEP_TOOL)
         wait_done(cell, cell.move_to(base_tool_pose=laser_pose((400.0, -40.0, 105.0)),
                                      speed_fraction=0.5).name)
         with cell.stream_scan() as stream:

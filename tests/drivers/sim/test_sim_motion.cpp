@@ -188,8 +188,7 @@ RingDown WatchRingDown(ActiveArm& arm) {
   const double settle_s = ToSeconds(arm.robot.settle_time());
   RingDown r;
   for (std::size_t i = 0; i < flange.size(); ++i) {
-    const double d =
-        std::max((flange[i] - flange.back()).norm(), (tip[i] - tip.back()).norm());
+    const double d = std::max((flange[i] - flange.back()).norm(), (tip[i] - tip.back()).norm());
     if (i == 0) r.at_completion_mm = d;
     if (d > 0.01) r.within_10um_after_s = static_cast<double>(i + 1) * dt;
     if (static_cast<double>(i) * dt >= settle_s) {

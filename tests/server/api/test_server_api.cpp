@@ -14,12 +14,12 @@
 #include "cell/v1/operations_service.grpc.pb.h"
 #include "cell/v1/robot_service.grpc.pb.h"
 #include "cell/v1/sensor_service.grpc.pb.h"
+#include "cellsrv/api/server.h"
 #include "cellsrv/drivers/sim/mock_cell.h"
+#include "cellsrv/mock/mock_hardware.h"
 #include "cellsrv/storage/database.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
-#include "cellsrv/api/server.h"
-#include "cellsrv/mock/mock_hardware.h"
 
 namespace cellsrv::api {
 namespace {
@@ -71,18 +71,16 @@ class ApiTest : public ::testing::Test {
   // Starts an operation that runs until released or cancelled, reporting progress.
   // Its result is a BackupResult, so that the registry has a wire form for it.
   OperationSnapshot StartGatedOperation(std::vector<std::string> devices = {}) {
-    return cell_->operations().Start({.kind = "test_gate",
-                                      .result_type = typeid(BackupResult),
-                                      .devices = std::move(devices)},
-                                     [this](OperationContext& c) -> std::any {
-                                       for (int i = 0; !release_; ++i) {
-                                         c.ThrowIfCancelled();
-                                         c.ReportProgress("step " + std::to_string(i / 10),
-                                                          std::min(i, 99));
-                                         std::this_thread::sleep_for(std::chrono::milliseconds(2));
-                                       }
-                                       return BackupResult{};
-                                     });
+    return cell_->operations().Start(
+        {.kind = "test_gate", .result_type = typeid(BackupResult), .devices = std::move(devices)},
+        [this](OperationContext& c) -> std::any {
+          for (int i = 0; !release_; ++i) {
+            c.ThrowIfCancelled();
+            c.ReportProgress("step " + std::to_string(i / 10), std::min(i, 99));
+            std::this_thread::sleep_for(std::chrono::milliseconds(2));
+          }
+          return BackupResult{};
+        });
   }
 
   grpc::Status Get(const std::string& name, v1::GetOperationResponse* response) {
@@ -291,8 +289,9 @@ TEST_F(ApiTest, WatchStreamsProgressUntilDone) {
 TEST_F(ApiTest, ListPagesNewestFirstAndFilters) {
   std::vector<std::string> names;
   for (int i = 0; i < 5; ++i) {
-    const auto op = cell_->operations().Start({.kind = i % 2 ? "odd" : "even"},
-                                              [](OperationContext&) { return std::any{}; });
+    const auto op = cell_->operations().Start(
+        {.kind = i % 2 ? "odd" : "even", .result_type = typeid(BackupResult)},
+        [](OperationContext&) { return std::any(BackupResult{}); });
     cell_->operations().WaitDone(op.id, std::chrono::steady_clock::now() + std::chrono::seconds(5));
     names.push_back(op.name());
   }

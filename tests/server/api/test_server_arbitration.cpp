@@ -123,8 +123,8 @@ class ArbitrationTest : public testing::MockCellApiTest {
 
 void ExpectBusy(const grpc::Status& status, const std::string& reason, const std::string& op,
                 const std::string& what) {
-  EXPECT_EQ(status.error_code(), grpc::StatusCode::ABORTED) << what << ": "
-                                                           << status.error_message();
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::ABORTED)
+      << what << ": " << status.error_message();
   EXPECT_EQ(ReasonAndField(status).first, reason) << what;
   EXPECT_THAT(status.error_message(), HasSubstr(op)) << what;
 }

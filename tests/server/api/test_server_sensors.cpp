@@ -15,11 +15,11 @@
 #include "cell/v1/robot_service.grpc.pb.h"
 #include "cell/v1/sensor_service.grpc.pb.h"
 #include "cell/v1/sim_service.grpc.pb.h"
+#include "cellsrv/api/server.h"
 #include "cellsrv/drivers/sim/mock_cell.h"
 #include "cellsrv/storage/database.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
-#include "cellsrv/api/server.h"
 #include "mock_cell_fixture.h"
 
 namespace cellsrv::api {

@@ -58,20 +58,42 @@ void ExpectShuttingDown(const grpc::Status& status, const std::string& what) {
 TEST_F(ShutdownTest, StreamsAndWaitsEndUnavailableOrDoneWithinTheDrainOnAPausedClock) {
   const std::string move = StartLongMove();
   PauseClock();
-  // Streams and a wait in flight when the shutdown comes.
-  grpc::ClientContext robot_context;
-  v1::StreamRobotStateRequest robot_request;
-  auto robot_stream = robot_stub_->StreamRobotState(&robot_context, robot_request);
-  grpc::ClientContext profile_context;
-  auto profile_stream = sensor_stub_->StreamProfiles(&profile_context, {});
-  grpc::ClientContext scan_context;
-  auto scan_stream = sensor_stub_->StreamScan(&scan_context, {});
-  grpc::ClientContext watch_context;
-  v1::WatchOperationRequest watch;
-  watch.set_name(move);
-  auto watch_stream = ops_stub_->WatchOperation(&watch_context, watch);
-  v1::WatchOperationResponse first_watch;
-  ASSERT_TRUE(watch_stream->Read(&first_watch));
+  // Streams and a wait in flight when the shutdown comes, each read by a client of its own (as
+  // real clients do: a stream nobody reads cannot even deliver its end).
+  auto robot_end = std::async(std::launch::async, [&] {
+    grpc::ClientContext context;
+    auto stream = robot_stub_->StreamRobotState(&context, {});
+    v1::StreamRobotStateResponse message;
+    while (stream->Read(&message)) {
+    }
+    return stream->Finish();
+  });
+  auto profile_end = std::async(std::launch::async, [&] {
+    grpc::ClientContext context;
+    auto stream = sensor_stub_->StreamProfiles(&context, {});
+    v1::StreamProfilesResponse message;
+    while (stream->Read(&message)) {
+    }
+    return stream->Finish();
+  });
+  auto scan_end = std::async(std::launch::async, [&] {
+    grpc::ClientContext context;
+    auto stream = sensor_stub_->StreamScan(&context, {});
+    v1::StreamScanResponse message;
+    while (stream->Read(&message)) {
+    }
+    return stream->Finish();
+  });
+  auto watch_end = std::async(std::launch::async, [&] {
+    grpc::ClientContext context;
+    v1::WatchOperationRequest watch;
+    watch.set_name(move);
+    auto stream = ops_stub_->WatchOperation(&context, watch);
+    v1::WatchOperationResponse message;
+    bool saw_done = false;
+    while (stream->Read(&message)) saw_done = saw_done || message.operation().done();
+    return std::make_pair(stream->Finish(), saw_done);
+  });
   auto wait = std::async(std::launch::async, [&] {
     grpc::ClientContext context;
     v1::WaitOperationRequest request;
@@ -81,31 +103,24 @@ TEST_F(ShutdownTest, StreamsAndWaitsEndUnavailableOrDoneWithinTheDrainOnAPausedC
     const auto status = ops_stub_->WaitOperation(&context, request, &response);
     return std::make_pair(status, response.operation());
   });
-  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
 
   const auto start = std::chrono::steady_clock::now();
   server_->Shutdown(std::chrono::milliseconds(2000));
   const auto took = std::chrono::steady_clock::now() - start;
-  EXPECT_LT(took, std::chrono::milliseconds(2500)) << "the shutdown outlasted its drain";
+  // Everything ended by itself: nothing waited for the drain's end.
+  EXPECT_LT(took, std::chrono::milliseconds(1000)) << "the shutdown waited for the drain";
 
-  v1::StreamRobotStateResponse state;
-  while (robot_stream->Read(&state)) {
-  }
-  ExpectShuttingDown(robot_stream->Finish(), "StreamRobotState");
-  v1::StreamProfilesResponse profile;
-  while (profile_stream->Read(&profile)) {
-  }
-  ExpectShuttingDown(profile_stream->Finish(), "StreamProfiles");
-  v1::StreamScanResponse sample;
-  while (scan_stream->Read(&sample)) {
-  }
-  ExpectShuttingDown(scan_stream->Finish(), "StreamScan");
+  ExpectShuttingDown(robot_end.get(), "StreamRobotState");
+  ExpectShuttingDown(profile_end.get(), "StreamProfiles");
+  ExpectShuttingDown(scan_end.get(), "StreamScan");
   // The watch sees the move end (the shutdown cancels it), or ends UNAVAILABLE.
-  v1::WatchOperationResponse watched;
-  bool saw_done = false;
-  while (watch_stream->Read(&watched)) saw_done = saw_done || watched.operation().done();
-  const auto watch_status = watch_stream->Finish();
-  if (!saw_done) ExpectShuttingDown(watch_status, "WatchOperation");
+  const auto [watch_status, saw_done] = watch_end.get();
+  if (saw_done) {
+    EXPECT_TRUE(watch_status.ok()) << watch_status.error_message();
+  } else {
+    ExpectShuttingDown(watch_status, "WatchOperation");
+  }
   // The wait returns the move done, or ends UNAVAILABLE; never "not done" with OK.
   const auto [wait_status, op] = wait.get();
   if (wait_status.ok()) {

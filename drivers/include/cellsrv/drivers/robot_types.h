@@ -51,7 +51,9 @@ enum class MotionStatus {
   /// The trajectory ended and the encoders are in position at the target; the structure may
   /// still ring for up to Robot::settle_time().
   kCompleted,
-  kStopped,  ///< Halted by Stop() or Deactivate(); encoders at rest, structure as kCompleted.
+  /// Halted by Stop() or Deactivate(); the encoders at rest, the structure settling as after
+  /// kCompleted.
+  kStopped,
   kAborted,  ///< Halted by a protective stop, an e-stop or a jog reaching a limit.
 };
 

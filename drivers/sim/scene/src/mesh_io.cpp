@@ -4,6 +4,7 @@
 #include <cctype>
 #include <charconv>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
@@ -87,6 +88,9 @@ bool ParseNumber(std::string_view token, T& value) {
   const auto [end, ec] = std::from_chars(begin, token.data() + token.size(), value);
   return ec == std::errc() && end == token.data() + token.size();
 }
+
+// 'text', for messages.
+std::string InQuotes(std::string_view text) { return "'" + std::string(text) + "'"; }
 
 std::string Quote(std::string_view token) {
   if (token.empty()) return "end of file";
@@ -225,7 +229,8 @@ TriangleMesh ParseStlBinary(const std::filesystem::path& path, std::string_view 
     Eigen::Vector3i tri;
     for (int corner = 0; corner < 3; ++corner) {
       Eigen::Vector3f v;
-      for (int i = 0; i < 3; ++i) v[i] = ReadLittle<float>(p + 12 + 12 * corner + 4 * i);
+      const char* xyz = p + 12 + std::ptrdiff_t{12} * corner;
+      for (int i = 0; i < 3; ++i) v[i] = ReadLittle<float>(xyz + std::ptrdiff_t{4} * i);
       CheckFinite(path, v,
                   "binary STL triangle " + std::to_string(f) + " (byte offset " +
                       std::to_string(84 + 50 * f) + ")");
@@ -312,7 +317,8 @@ struct PlyElement {
 std::uint64_t MinPlyItemSize(const PlyElement& element, int format) {
   std::uint64_t size = 0;
   for (const PlyProperty& p : element.properties) {
-    size += format == 0 ? 2 : static_cast<std::uint64_t>(PlySize(p.is_list ? p.count_type : p.type));
+    size +=
+        format == 0 ? 2 : static_cast<std::uint64_t>(PlySize(p.is_list ? p.count_type : p.type));
   }
   return size;
 }
@@ -478,16 +484,16 @@ TriangleMesh ReadPly(const std::filesystem::path& path) {
       } else if (name == "binary_big_endian") {
         format = 2;
       } else {
-        Fail(path, where + ": unknown format '" + name + "'");
+        Fail(path, where + ": unknown format " + InQuotes(name));
       }
-      if (version != "1.0") Fail(path, where + ": unsupported PLY version '" + version + "'");
+      if (version != "1.0") Fail(path, where + ": unsupported PLY version " + InQuotes(version));
     } else if (keyword == "element") {
       PlyElement element;
       element.header_line = line_number;
       std::string count;
       words >> element.name >> count;
       if (element.name.empty() || !ParseNumber(count, element.count)) {
-        Fail(path, where + ": malformed element line '" + line + "'");
+        Fail(path, where + ": malformed element line " + InQuotes(line));
       }
       elements.push_back(element);
     } else if (keyword == "property") {
@@ -501,17 +507,17 @@ TriangleMesh ReadPly(const std::filesystem::path& path) {
         words >> count_type >> item_type >> property.name;
         if (!ParsePlyType(count_type, property.count_type) ||
             !ParsePlyType(item_type, property.type) || property.name.empty()) {
-          Fail(path, where + ": malformed list property '" + line + "'");
+          Fail(path, where + ": malformed list property " + InQuotes(line));
         }
       } else {
         words >> property.name;
         if (!ParsePlyType(type, property.type) || property.name.empty()) {
-          Fail(path, where + ": malformed property '" + line + "'");
+          Fail(path, where + ": malformed property " + InQuotes(line));
         }
       }
       elements.back().properties.push_back(property);
     } else {
-      Fail(path, where + ": unknown header keyword '" + keyword + "'");
+      Fail(path, where + ": unknown header keyword " + InQuotes(keyword));
     }
   }
   if (format < 0) Fail(path, "PLY header has no 'format' line");
@@ -572,7 +578,7 @@ TriangleMesh ReadPly(const std::filesystem::path& path) {
         // Check the size against the rest of the file before using it.
         const std::uint64_t entry = format == 0 ? 2 : PlySize(property.type);
         const std::uint64_t left = reader.remaining() + (format == 0 ? 1 : 0);
-        if (count > static_cast<double>(left / entry)) {
+        if (count > static_cast<double>(left) / static_cast<double>(entry)) {
           const char* unit = format == 0 ? "characters" : "bytes";
           Fail(path, what + ": list size " + ValueText(count) + " needs at least " +
                          std::to_string(entry) + " " + unit +

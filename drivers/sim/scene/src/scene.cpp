@@ -12,8 +12,6 @@
 namespace cellsrv::sim {
 namespace {
 
-constexpr double kInf = std::numeric_limits<double>::infinity();
-
 // One Embree device for the process: devices own thread pools and caches, so a device per scene
 // would waste both. threads=1 keeps BVH builds on the calling thread (the simulation's stepping
 // thread), which also keeps them out of the server's thread budget.

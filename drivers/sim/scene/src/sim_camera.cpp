@@ -11,7 +11,7 @@ namespace cellsrv::sim {
 SimCamera::SimCamera(std::string id, Clock& clock, const Scene* scene,
                      const SimCameraSettings& settings, ToolPoseSource tool_pose,
                      std::shared_mutex* scene_mutex)
-    : Camera(id, "camera",
+    : Camera(std::move(id), "camera",
              settings.view == SimCameraView::kScene ? "overhead camera (simulated)"
                                                     : "PTZ tool camera (simulated)"),
       clock_(clock),
@@ -19,14 +19,15 @@ SimCamera::SimCamera(std::string id, Clock& clock, const Scene* scene,
       settings_(settings),
       tool_pose_(std::move(tool_pose)),
       scene_mutex_(scene_mutex),
-      lifecycle_(id),
+      lifecycle_(this->id()),
       ptz_(settings.initial_ptz) {
   settings_.intrinsics.Validate();
   if (settings_.view == SimCameraView::kScene && scene_ == nullptr) {
     throw std::invalid_argument("SimCamera '" + this->id() + "': a scene view needs a scene");
   }
-  if (!tool_pose_)
+  if (!tool_pose_) {
     throw std::invalid_argument("SimCamera '" + this->id() + "': no tool pose source");
+  }
 }
 
 Lifecycle SimCamera::state() const {

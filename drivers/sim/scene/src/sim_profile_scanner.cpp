@@ -18,12 +18,12 @@ std::string Microseconds(CellDuration d) {
 SimProfileScanner::SimProfileScanner(std::string id, Clock& clock, const Scene& scene,
                                      const SimProfileScannerSettings& settings,
                                      LaserPoseSource pose_source)
-    : ProfileScanner(id, "scanner", "laser line scanner (simulated)"),
+    : ProfileScanner(std::move(id), "scanner", "laser line scanner (simulated)"),
       clock_(clock),
       model_(scene, settings.model),
       settings_(settings),
       pose_source_(std::move(pose_source)),
-      lifecycle_(id),
+      lifecycle_(this->id()),
       exposure_(settings.exposure) {
   if (!pose_source_) throw std::invalid_argument("SimProfileScanner: no pose source");
   if (!(settings.max_rate_hz >= 2000.0) || settings.buffer_capacity == 0) {

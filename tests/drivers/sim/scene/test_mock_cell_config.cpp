@@ -3,8 +3,8 @@
 // mounting), part placement, scanner faults, and the tool cameras seeing the physical tool where
 // it truly is.
 
-#include <chrono>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -62,11 +62,10 @@ double ExpectBentAtTheRootAndOffset(const Eigen::Isometry3d& drawing,
 // Field by field: `file` holds `defaults` wherever the deployed file sets a key, exactly (the
 // reader converts degrees with kRadPerDeg and the defaults are written with DegToRad).
 #define EXPECT_SAME(field) EXPECT_EQ(file.field, defaults.field) << #field
-#define EXPECT_SAME_POSE(field)                                                        \
-  do {                                                                                 \
-    EXPECT_EQ(file.field.position_mm, defaults.field.position_mm) << #field;          \
-    EXPECT_EQ(file.field.orientation.coeffs(), defaults.field.orientation.coeffs())    \
-        << #field;                                                                     \
+#define EXPECT_SAME_POSE(field)                                                                \
+  do {                                                                                         \
+    EXPECT_EQ(file.field.position_mm, defaults.field.position_mm) << #field;                   \
+    EXPECT_EQ(file.field.orientation.coeffs(), defaults.field.orientation.coeffs()) << #field; \
   } while (false)
 #define EXPECT_SAME_ISOMETRY(field) \
   EXPECT_EQ(file.field.matrix(), defaults.field.matrix()) << #field
@@ -312,9 +311,9 @@ TEST(MockCellConfigTest, TheCellExposesItsDevicesAndTheirGroundTruth) {
   // (which alone moves the tip by 1.309 mm) and offset by exactly 1.5 mm.
   const Eigen::Isometry3d tool_drawing = config.nominal_T_wrist_tool.ToIsometry();
   EXPECT_NEAR(RotationAngle(tool_drawing, truth.T_wrist_tool()), 0.5 * kRadPerDeg, 1e-12);
-  const double tip_mm = ExpectBentAtTheRootAndOffset(
-      tool_drawing, truth.T_wrist_tool(), config.tool_mounting_error,
-      Rng::DeriveSeed(config.seed, "robot.tool.mounting"));
+  const double tip_mm =
+      ExpectBentAtTheRootAndOffset(tool_drawing, truth.T_wrist_tool(), config.tool_mounting_error,
+                                   Rng::DeriveSeed(config.seed, "robot.tool.mounting"));
   std::printf("true tool tip %.4f mm off the drawing (bend %.4f mm + offset 1.5 mm)\n", tip_mm,
               2.0 * 150.0 * std::sin(0.25 * kRadPerDeg));
   EXPECT_GT(tip_mm, 0.0);
@@ -363,8 +362,8 @@ bool KeepsEveryPoint(const std::vector<Eigen::Vector3d>& sparse,
 
 // SimService.GetFeatureCurve promises dense polylines: the feature truth has a point at least
 // every kFeatureCurveSpacingMm (0.1 mm), for a loaded mesh's sharp edges (which come from the
-// mesh as one segment per edge, tens of millimetres long here) as for the procedural part, and keeps the
-// curves' own points, ends included.
+// mesh as one segment per edge, tens of millimetres long here) as for the procedural part, and
+// keeps the curves' own points, ends included.
 TEST(MockCellConfigTest, FeatureCurvesHaveAPointAtLeastEveryTenthOfAMillimetre) {
   ASSERT_EQ(kFeatureCurveSpacingMm, 0.1);
   {

@@ -228,9 +228,8 @@ TEST(MockCellScanningTest, WithTheTipOnTheFeatureTheLaserMeasuresItTwentyMillime
       const Eigen::Isometry3d T_world_wrist = T_world_tool * m.T_wrist_tool.inverse();
       const Eigen::Isometry3d T_world_laser = T_world_wrist * m.T_wrist_laser;
       // The arm can hold that pose.
-      EXPECT_TRUE(cell.robot()
-                      .CheckReachable(Pose::FromIsometry(T_base_world * T_world_wrist))
-                      .reachable);
+      EXPECT_TRUE(
+          cell.robot().CheckReachable(Pose::FromIsometry(T_base_world * T_world_wrist)).reachable);
       // The tip's working point is within the measuring range.
       const Eigen::Vector3d tip_laser = T_world_laser.inverse() * T_world_tool.translation();
       EXPECT_GE(tip_laser.z(), info.z_min_mm);

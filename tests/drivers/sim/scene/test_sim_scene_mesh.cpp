@@ -239,11 +239,11 @@ TEST(MeshTest, CountsBeyondWhatTheFileCanHoldAreRejectedBeforeAnythingIsSized) {
       {"vertices_ascii.ply", PlyHeader("ascii", huge, "1") + ascii_body,
        "element 'vertex' declares 4294967295 items"},
       {"list_size.ply",
-       PlyHeader("binary_little_endian", "3", "1", "uint") +
-           PlyBinaryBody(0) + Le<std::uint32_t>(4294967295u) + Le<std::int32_t>(0),
+       PlyHeader("binary_little_endian", "3", "1", "uint") + PlyBinaryBody(0) +
+           Le<std::uint32_t>(4294967295u) + Le<std::int32_t>(0),
        "list size 4294967295 needs at least 4 bytes per entry"},
-      {"list_size_ascii.ply", PlyHeader("ascii", "3", "1") + "0 0 0\n1 0 0\n0 1 0\n" + huge +
-                                  " 0 1 2\n",
+      {"list_size_ascii.ply",
+       PlyHeader("ascii", "3", "1") + "0 0 0\n1 0 0\n0 1 0\n" + huge + " 0 1 2\n",
        "list size 4294967295 needs at least 2 characters per entry"},
       {"index.ply",
        PlyHeader("binary_little_endian", "3", "1") + PlyBinaryBody(0) + Le<std::uint8_t>(3) +

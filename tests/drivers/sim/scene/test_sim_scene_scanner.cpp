@@ -141,8 +141,8 @@ TEST(LaserScannerModelTest, BallPointsLieOnTheTrueSphereWithinNoise) {
   std::vector<Eigen::Vector3d> points;
   for (int k = 0; k < 200; ++k) {
     // Laser 100 mm above the ball's top, sweeping along world x, tilted 10 deg.
-    const Eigen::Isometry3d T_world_laser =
-        Pose(center + Eigen::Vector3d(-15.0 + 0.15 * k, 3.0, 112.7), Rx(kPi) * Rx(10.0 * kRadPerDeg));
+    const Eigen::Isometry3d T_world_laser = Pose(
+        center + Eigen::Vector3d(-15.0 + 0.15 * k, 3.0, 112.7), Rx(kPi) * Rx(10.0 * kRadPerDeg));
     const auto p = ToWorld(scanner.Measure(T_world_laser, k + 1), T_world_laser);
     for (const auto& q : p) {
       if ((q - center).norm() < 20.0) points.push_back(q);  // ball, not the table

@@ -26,10 +26,10 @@ class OperationResults {
   /// twice is a programming error (throws std::logic_error).
   template <typename Result, typename Message>
   void Register(std::function<Message(const Result&)> convert) {
-    Add(typeid(Result), [convert = std::move(convert)](const std::any& value,
-                                                        google::protobuf::Any* out) {
-      out->PackFrom(convert(std::any_cast<const Result&>(value)));
-    });
+    Add(typeid(Result),
+        [convert = std::move(convert)](const std::any& value, google::protobuf::Any* out) {
+          out->PackFrom(convert(std::any_cast<const Result&>(value)));
+        });
   }
 
   bool Has(std::type_index type) const { return packers_.count(type) != 0; }

@@ -29,8 +29,7 @@ class SensorServiceImpl final : public cell::v1::SensorService::Service {
   grpc::Status TriggerProfile(grpc::ServerContext* context,
                               const cell::v1::TriggerProfileRequest* request,
                               cell::v1::TriggerProfileResponse* response) override;
-  grpc::Status StreamScan(grpc::ServerContext* context,
-                          const cell::v1::StreamScanRequest* request,
+  grpc::Status StreamScan(grpc::ServerContext* context, const cell::v1::StreamScanRequest* request,
                           grpc::ServerWriter<cell::v1::StreamScanResponse>* writer) override;
   grpc::Status Scan(grpc::ServerContext* context, const cell::v1::ScanRequest* request,
                     cell::v1::ScanResponse* response) override;

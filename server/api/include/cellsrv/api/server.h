@@ -38,7 +38,7 @@ class ApiServer {
   /// kUnavailable (reason LISTEN_FAILED) when the address cannot be bound, and kInternal
   /// (UNREGISTERED_RESULT) when an operation kind of the Cell has no registered result.
   ApiServer(Cell& cell, const std::string& listen_address,
-            std::vector<ServiceFactory> extra_services = {});
+            const std::vector<ServiceFactory>& extra_services = {});
   ~ApiServer();
   ApiServer(const ApiServer&) = delete;
   ApiServer& operator=(const ApiServer&) = delete;

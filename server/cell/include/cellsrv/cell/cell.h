@@ -45,8 +45,8 @@ enum class CellMode { kIdle, kBusy, kFault, kShuttingDown };
 
 struct CellStatus {
   CellMode mode = CellMode::kIdle;
-  std::vector<std::string> running_operations;  ///< Operation ids.
-  std::string motion_operation;                 ///< Operation id, or empty.
+  std::vector<std::string> running_operations;      ///< Operation ids.
+  std::string motion_operation;                     ///< Operation id, or empty.
   std::map<std::string, std::string> device_holds;  ///< Device -> operation id.
   std::optional<LeaseHolder> lease;
   std::optional<LeaseEnd> last_lease_end;
@@ -100,9 +100,9 @@ struct BackupResult {
 
 /// A linear scan: the scanner free-running while the tool moves in a straight line.
 struct ScanRequest {
-  Pose T_base_tool;               ///< Where the line ends (active tool).
-  double speed_mm_per_s = 20.0;   ///< (0, 250]
-  double rate_hz = 200.0;         ///< (0, the scanner's maximum]
+  Pose T_base_tool;              ///< Where the line ends (active tool).
+  double speed_mm_per_s = 20.0;  ///< (0, 250]
+  double rate_hz = 200.0;        ///< (0, the scanner's maximum]
 };
 
 /// Result of a scan operation. Its profiles are read from PairedScans while it runs.

@@ -28,7 +28,7 @@
 namespace cellsrv {
 
 struct LeaseSettings {
-  std::chrono::milliseconds timeout{200};  ///< [wall time] heartbeats must come this often
+  std::chrono::milliseconds timeout{200};        ///< [wall time] heartbeats must come this often
   std::chrono::milliseconds watchdog_period{2};  ///< [wall time] how often the deadman looks
 };
 

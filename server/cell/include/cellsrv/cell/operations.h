@@ -51,9 +51,9 @@ struct OperationSnapshot {
   SystemTime create_time;
   SystemTime update_time;
   std::optional<SystemTime> end_time;
-  bool moves_robot = false;                ///< It holds the robot.
+  bool moves_robot = false;               ///< It holds the robot.
   std::vector<std::string> held_devices;  ///< While it runs.
-  std::string lease_id;  ///< The control lease it was started under (never shown to clients).
+  std::string lease_id;   ///< The control lease it was started under (never shown to clients).
   bool detached = false;  ///< It keeps running when that lease ends.
   bool cancel_requested = false;
   /// Why it was cancelled: CANCELLED (a client asked), LEASE_ENDED (its control lease ended),
@@ -63,7 +63,7 @@ struct OperationSnapshot {
   std::optional<OperationError> error;  ///< Set when done and failed (CANCELLED if cancelled).
   std::any response;  ///< Set when done and succeeded: the body's result, of `result_type`.
   std::type_index result_type = typeid(void);
-  std::uint64_t version = 0;            ///< Increases with every change.
+  std::uint64_t version = 0;  ///< Increases with every change.
 
   std::string name() const { return "operations/" + id; }
 };

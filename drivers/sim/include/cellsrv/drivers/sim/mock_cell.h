@@ -8,10 +8,10 @@
 // the simulation-only parts (ground truth, part placement, fault injection, clock control)
 // through its SimService only.
 //
-// Frames (DESIGN.md): `world` (mock cell only; the table, the ball, the parts and the cameras
-// live in it), `base` (the robot base; T_world_base from the config, identity by default so
-// that base == world unless configured), `wrist` (the flange), `laser`, `tool`, `part`, one per
-// camera. Millimetres and radians inside; `T_a_b` is the pose of b in a.
+// Frames (the cell's, docs/architecture.md): `world` (mock cell only; the table, the ball, the
+// parts and the cameras live in it), `base` (the robot base; T_world_base from the config,
+// identity by default so that base == world unless configured), `wrist` (the flange), `laser`,
+// `tool`, `part`, one per camera. Millimetres and radians inside; `T_a_b` is the pose of b in a.
 //
 // Signals and truth:
 // - The scanner measures the scene from the TRUE laser pose at each exposure's mid-instant:
@@ -135,7 +135,8 @@ std::vector<MockCameraConfig> DefaultMockCameras();
 
 struct MockCellConfig {
   /// Seed of the whole cell; each device derives its own streams from it (Rng::DeriveSeed).
-  std::uint64_t seed = 1;
+  /// 28: the cell the deployed configuration and the project's figures describe.
+  std::uint64_t seed = 28;
   /// Rate at which the server runs simulated time: 1 real time, > 1 faster, infinity as fast as
   /// possible (see SimClock::StartRealTime).
   double real_time_factor = 1.0;

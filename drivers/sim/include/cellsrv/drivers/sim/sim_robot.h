@@ -121,8 +121,9 @@ struct JogSettings {
 
 struct SimRobotSettings {
   std::string id = "robot";
-  /// Seed of every random process of the arm (kinematic errors, repeatability, link latency).
-  std::uint64_t seed = 1;
+  /// Seed of every random process of the arm (kinematic errors, repeatability, link latency);
+  /// the mock cell's default seed.
+  std::uint64_t seed = 28;
   /// Joints at start [rad]; within limits.
   JointVector initial_joints =
       (JointVector() << 0.0, 0.0, DegToRad(90.0), 0.0, DegToRad(90.0), 0.0).finished();
@@ -166,18 +167,19 @@ class SimRobot final : public Robot, public SimDevice {
   // Robot.
   const JointLimits& limits() const override { return nominal_.limits(); }
   /// Derived from the settings, so it stays true when they change. The vibration mode rings
-  /// down as exp(-zeta omega t). Each change da of a joint's acceleration starts a free
-  /// oscillation of at most gain da / (omega^2 sqrt(1 - zeta^2)) rad; a trapezoidal profile
-  /// changes it four times by at most the joint's rated acceleration a_j; and a joint deflection
-  /// moves the flange or the physical tool tip by at most lever_j per rad (the DH lengths beyond
-  /// the joint's axis plus the tool's offset from the flange). So no motion within the rated
-  /// accelerations ends with more ringing than A = 4 gain / (omega^2 sqrt(1 - zeta^2)) *
-  /// sum_j a_j lever_j, which decays below 9 um after ln(A / 9 um) / (zeta omega). The
-  /// repeatability offset settles with its time constant from at most 2.76 RP (two 5-sigma
-  /// draws apart) to 1 um. settle_time() is the longer of the two, rounded up to whole
-  /// controller cycles: with the defaults A = 24 mm and 1.31 s. The bound is conservative:
-  /// after ordinary moves the ringing is a few tenths of a millimetre and under 0.01 mm within
-  /// about 0.5 s (test_sim_motion measures it).
+  /// down as exp(-zeta omega t). Each step da in a joint's acceleration starts a free
+  /// oscillation of at most gain da / (omega^2 sqrt(1 - zeta^2)) rad; the controller's
+  /// trapezoidal time scaling steps it four times by at most the joint's rated acceleration a_j
+  /// (smooth changes along curved paths excite less); and a joint deflection moves the flange
+  /// or the physical tool tip by at most lever_j per rad (the DH lengths beyond the joint's axis
+  /// plus the tool's offset from the flange). So a motion within the rated accelerations ends
+  /// with at most A = 4 gain / (omega^2 sqrt(1 - zeta^2)) * sum_j a_j lever_j of ringing, which
+  /// decays below 9 um after ln(A / 9 um) / (zeta omega). The repeatability offset settles with
+  /// its time constant from at most 2.76 RP (two 5-sigma draws apart) to 1 um. settle_time() is
+  /// the longer of the two, rounded up to whole controller cycles: with the mock cell's
+  /// defaults (a 150 mm tool) A = 24 mm and 1.31 s. The bound is conservative: after ordinary
+  /// moves the ringing is a few tenths of a millimetre and under 0.01 mm within about 0.6 s
+  /// (test_sim_motion measures it).
   CellDuration settle_time() const override { return settle_time_; }
   RobotState ReadState() const override;
   std::vector<RobotState> ReadStatesSince(std::uint64_t after_sequence) const override;

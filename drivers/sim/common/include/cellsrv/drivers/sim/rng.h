@@ -1,10 +1,11 @@
 #pragma once
 
-// The seeded random source of the mock cell. Every random process owns one, seeded explicitly
-// (DESIGN.md: no global generator). Uniform and normal draws are computed here rather than with
-// std::uniform_real_distribution / std::normal_distribution, whose outputs differ between
-// standard libraries, so a seed gives the same simulation everywhere. NormalQuantile turns one
-// uniform into a normal, for counter-based generators (the laser scanner's per-column noise).
+// The seeded random source of the mock cell. Every random process owns one, seeded explicitly,
+// and there is no global generator, so that one seed fixes the whole simulation. Uniform and
+// normal draws are computed here rather than with std::uniform_real_distribution /
+// std::normal_distribution, whose outputs differ between standard libraries, so a seed gives
+// the same simulation everywhere. NormalQuantile turns one uniform into a normal, for
+// counter-based generators (the laser scanner's per-column noise).
 //
 // Threading: not thread-safe; each owner serialises its own draws.
 

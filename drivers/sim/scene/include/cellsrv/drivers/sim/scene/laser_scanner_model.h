@@ -48,7 +48,7 @@ struct LaserScannerSettings {
   double spike_min_mm = 1.0;
   double spike_max_mm = 10.0;
   double grazing_limit_rad = DegToRad(80.0);  ///< Incidence beyond which there is no return.
-  double grazing_band_rad = DegToRad(5.0);  ///< Dropout ramp below the limit.
+  double grazing_band_rad = DegToRad(5.0);    ///< Dropout ramp below the limit.
   double min_signal = 0.04;  ///< reflectance * cos(incidence) below this: no return.
   /// Self-intersection guard for the shadow ray back to the camera [mm].
   double shadow_ray_offset_mm = 1e-3;

@@ -7,13 +7,15 @@
 // Units: millimetres, in the part frame. Triangles wind counter-clockwise seen from outside.
 //
 // Why own readers rather than Assimp (tried with Debian's Assimp 5.2.5 on the broken files of
-// tests/sim_scene/test_sim_scene_mesh.cpp): Assimp silently loaded an ASCII PLY cut at 70% (640
-// of its faces), reported a vertex with two coordinates as "OBJ: vertex index out of range", and
-// its messages name neither the file nor the line ("Cannot parse string \"\" as a real
-// number"). These readers reject every structural error with the file name, the line (text) or
-// byte offset (binary) and the problem, keep float coordinates bit-exact and the triangle order
-// of the file (Assimp's post-processing may reorder), so one part gives the same triangles from
-// every format. The formats are small; the readers are about 500 lines.
+// tests/drivers/sim/scene/test_sim_scene_mesh.cpp): Assimp silently loaded an ASCII PLY cut at
+// 70% (640 of its faces), reported a vertex with two coordinates as "OBJ: vertex index out of
+// range", and its messages name neither the file nor the line ("Cannot parse string \"\" as a
+// real number"). These readers reject every structural error with the file name, the line
+// (text) or byte offset (binary) and the problem, check every count a header declares against
+// what the file can hold before sizing anything by it (a corrupt count is an error, not an
+// allocation failure), keep float coordinates bit-exact and the triangle order of the file
+// (Assimp's post-processing may reorder), so one part gives the same triangles from every
+// format. The formats are small; the readers are about 600 lines.
 //
 // Threading: free functions without shared state; safe from any thread.
 
@@ -51,7 +53,9 @@ class MeshLoadError : public std::runtime_error {
 /// Reads an STL, PLY or OBJ file chosen by its extension (case-insensitive). Polygons with more
 /// than three corners are split into a fan. STL triangles are welded where their corners are
 /// bit-identical (first appearance order) so that edges are shared. Throws MeshLoadError on any
-/// I/O or format error, on out-of-range indices, non-finite coordinates and on an empty mesh.
+/// I/O or format error, on a declared count (PLY elements and lists, binary STL triangles) the
+/// rest of the file cannot hold, on out-of-range indices, non-finite coordinates and on an empty
+/// mesh.
 TriangleMesh LoadMesh(const std::filesystem::path& path);
 
 /// Writers. Coordinates are written so that reading them back gives the same floats (shortest

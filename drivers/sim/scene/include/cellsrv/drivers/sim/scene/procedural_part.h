@@ -25,16 +25,16 @@
 namespace cellsrv::sim {
 
 struct FilletedBlockSettings {
-  double length_mm = 300.0;                    ///< Plan arc length of the edge.
-  double height_mm = 40.0;                     ///< Block height at both ends.
-  double height_rise_mm = 8.0;                 ///< Extra height in the middle (makes the edge 3D).
-  double width_mm = 40.0;                      ///< Across the edge, in plan.
-  double fillet_radius_mm = 4.0;               ///< Radius of the rounded top edge.
-  double bend_angle_rad = DegToRad(90.0);     ///< Total change of plan heading.
-  double bend_width_mm = 18.0;       ///< Std dev of the curvature bump (min radius ~29 mm).
-  double station_spacing_mm = 1.0;   ///< Mesh resolution along the edge.
-  int fillet_segments = 16;          ///< Facets across the fillet (even: a vertex at 45 deg).
-  int face_subdivisions = 1;         ///< Facets across each flat side of the section.
+  double length_mm = 300.0;                ///< Plan arc length of the edge.
+  double height_mm = 40.0;                 ///< Block height at both ends.
+  double height_rise_mm = 8.0;             ///< Extra height in the middle (makes the edge 3D).
+  double width_mm = 40.0;                  ///< Across the edge, in plan.
+  double fillet_radius_mm = 4.0;           ///< Radius of the rounded top edge.
+  double bend_angle_rad = DegToRad(90.0);  ///< Total change of plan heading.
+  double bend_width_mm = 18.0;             ///< Std dev of the curvature bump (min radius ~29 mm).
+  double station_spacing_mm = 1.0;         ///< Mesh resolution along the edge.
+  int fillet_segments = 16;                ///< Facets across the fillet (even: a vertex at 45 deg).
+  int face_subdivisions = 1;               ///< Facets across each flat side of the section.
   /// Largest distance between neighbouring points of the truth polylines (in 3D) [mm].
   double feature_spacing_mm = 0.1;
 };
