@@ -138,6 +138,25 @@ class MockCellApiTest : public ::testing::Test {
   /// Adds the fixture's lease to a call.
   void Lease(grpc::ClientContext& context) const { lease_->Apply(context); }
 
+  /// The robot's latest state.
+  cell::v1::RobotState State() {
+    grpc::ClientContext context;
+    cell::v1::GetRobotStateResponse response;
+    EXPECT_TRUE(robot_stub_->GetRobotState(&context, {}, &response).ok());
+    return response.state();
+  }
+
+  /// Waits up to 60 s for an operation to end and returns it.
+  cell::v1::Operation Wait(const std::string& name) {
+    grpc::ClientContext context;
+    cell::v1::WaitOperationRequest request;
+    request.set_name(name);
+    request.mutable_timeout()->set_seconds(60);
+    cell::v1::WaitOperationResponse response;
+    EXPECT_TRUE(ops_stub_->WaitOperation(&context, request, &response).ok());
+    return response.operation();
+  }
+
   std::uint64_t seed_;
   double real_time_factor_;
   Cell::Options options_;

@@ -175,6 +175,15 @@ class ServerProcess:
         self._close_log()
 
 
+def binary_from_env(variable: str) -> Path:
+    """The binary under test named by the environment `variable` (CELL_SERVER, CELLCTL, set by
+    CTest). A missing binary is an error, never a skipped test."""
+    value = os.environ.get(variable, "")
+    if not value or not Path(value).is_file():
+        raise RuntimeError(f"set {variable} to the binary under test (got {value!r})")
+    return Path(value)
+
+
 def write_mock_cell_config(
     path: os.PathLike | str, real_time_factor: float = 1.0, extra_toml: str = ""
 ) -> Path:

@@ -16,7 +16,7 @@ import grpc
 import pytest
 
 from cellclient import CellClient, CellError, unpack_response
-from cellclient.testing import Recorder, ServerProcess, write_mock_cell_config
+from cellclient.testing import binary_from_env, Recorder, ServerProcess, write_mock_cell_config
 from cell.v1 import (
     cell_service_pb2, operation_pb2, robot_service_pb2, sensor_service_pb2, sim_service_pb2)
 from google.rpc import error_details_pb2, status_pb2
@@ -29,10 +29,7 @@ FAILED_PRECONDITION = grpc.StatusCode.FAILED_PRECONDITION
 
 def server_binary() -> Path:
     """The cell-server under test, from $CELL_SERVER (a missing binary fails, never skips)."""
-    value = os.environ.get("CELL_SERVER", "")
-    if not value or not Path(value).is_file():
-        pytest.fail(f"set CELL_SERVER to the cell-server binary (got {value!r})")
-    return Path(value)
+    return binary_from_env("CELL_SERVER")
 
 
 @pytest.fixture(scope="module")

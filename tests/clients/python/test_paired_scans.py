@@ -28,7 +28,7 @@ import grpc
 import pytest
 
 from cellclient import CellClient, CellError, make_pose, unpack_response
-from cellclient.testing import Recorder, ServerProcess, write_mock_cell_config
+from cellclient.testing import binary_from_env, Recorder, ServerProcess, write_mock_cell_config
 from cell.v1 import geometry_pb2, robot_service_pb2, sensor_service_pb2
 
 #: Simulated seconds per wall second: the 30 s of cell time below take about 6 s.
@@ -55,10 +55,8 @@ ORIENTATION_TOLERANCE = 1e-6
 
 
 def server_binary() -> Path:
-    value = os.environ.get("CELL_SERVER", "")
-    if not value or not Path(value).is_file():
-        pytest.fail(f"set CELL_SERVER to the cell-server binary (got {value!r})")
-    return Path(value)
+    """The cell-server under test, from $CELL_SERVER (a missing binary fails, never skips)."""
+    return binary_from_env("CELL_SERVER")
 
 
 @pytest.fixture(scope="module")

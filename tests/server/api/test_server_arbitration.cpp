@@ -20,13 +20,6 @@ class ArbitrationTest : public testing::MockCellApiTest {
  protected:
   ArbitrationTest() : MockCellApiTest(/*seed=*/3, /*real_time_factor=*/10.0) {}
 
-  v1::RobotState State() {
-    grpc::ClientContext context;
-    v1::GetRobotStateResponse response;
-    EXPECT_TRUE(robot_stub_->GetRobotState(&context, {}, &response).ok());
-    return response.state();
-  }
-
   v1::CellState CellState() {
     grpc::ClientContext context;
     v1::GetCellStateResponse response;
@@ -56,16 +49,6 @@ class ArbitrationTest : public testing::MockCellApiTest {
     request.set_name(name);
     v1::GetOperationResponse response;
     EXPECT_TRUE(ops_stub_->GetOperation(&context, request, &response).ok());
-    return response.operation();
-  }
-
-  v1::Operation Wait(const std::string& name) {
-    grpc::ClientContext context;
-    v1::WaitOperationRequest request;
-    request.set_name(name);
-    request.mutable_timeout()->set_seconds(60);
-    v1::WaitOperationResponse response;
-    EXPECT_TRUE(ops_stub_->WaitOperation(&context, request, &response).ok());
     return response.operation();
   }
 

@@ -41,13 +41,6 @@ class RobotApiTest : public testing::MockCellApiTest {
   // Simulated time runs 20 times faster than real time, so moves take little wall time.
   RobotApiTest() : MockCellApiTest(/*seed=*/7, /*real_time_factor=*/20.0) {}
 
-  v1::RobotState State() {
-    grpc::ClientContext context;
-    v1::GetRobotStateResponse response;
-    EXPECT_TRUE(robot_stub_->GetRobotState(&context, {}, &response).ok());
-    return response.state();
-  }
-
   grpc::Status MoveTo(const v1::MoveToRequest& request, v1::MoveToResponse* response) {
     grpc::ClientContext context;
     Lease(context);
@@ -65,16 +58,6 @@ class RobotApiTest : public testing::MockCellApiTest {
     request.set_kind(v1::MOTION_KIND_LINEAR);
     request.set_speed_mm_per_s(speed_mm_per_s);
     return request;
-  }
-
-  v1::Operation Wait(const std::string& name) {
-    grpc::ClientContext context;
-    v1::WaitOperationRequest request;
-    request.set_name(name);
-    request.mutable_timeout()->set_seconds(60);
-    v1::WaitOperationResponse response;
-    EXPECT_TRUE(ops_stub_->WaitOperation(&context, request, &response).ok());
-    return response.operation();
   }
 
   // Waits (wall time) until the simulated clock has advanced by `cycles`.
