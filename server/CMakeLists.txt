@@ -1,5 +1,6 @@
-# The server: the core (cell), the gRPC edge (api), the mock cell as the core's hardware (mock)
-# and the cell-server process (app). Dependencies flow one way: app -> mock -> api -> cell.
+# The server: the core (cell), the gRPC edge (api, with the mock cell's SimService in
+# cellsrv_api_sim), the mock cell as the core's hardware (mock) and the cell-server process
+# (app). Dependencies flow one way: app -> {api, mock} -> cell.
 add_subdirectory(cell)
 add_subdirectory(api)
 add_subdirectory(mock)

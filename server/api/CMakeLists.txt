@@ -19,3 +19,10 @@ target_include_directories(cellsrv_api PUBLIC
   "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")
 target_link_libraries(cellsrv_api PUBLIC cellsrv_cell cell_proto cell_proto_health gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection opencv_imgcodecs spdlog::spdlog fmt::fmt)
+
+# The mock cell's SimService: a target of its own, so that only what serves the mock cell (the
+# cell-server process, the tests) links the simulator.
+add_library(cellsrv_api_sim STATIC src/sim_service.cpp)
+cell_project_target(cellsrv_api_sim)
+target_link_libraries(cellsrv_api_sim PUBLIC cellsrv_api cellsrv_drivers_sim
+  PRIVATE fmt::fmt)

@@ -8,5 +8,6 @@ target_link_libraries(cellsrv_app_config PUBLIC cellsrv_cell PRIVATE CLI11::CLI1
 
 add_executable(cell-server src/main.cpp)
 cell_project_target(cell-server)
-target_link_libraries(cell-server PRIVATE cellsrv_mock cellsrv_app_config spdlog::spdlog)
+target_link_libraries(cell-server PRIVATE cellsrv_mock cellsrv_api_sim cellsrv_app_config
+  spdlog::spdlog)
 install(TARGETS cell-server RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

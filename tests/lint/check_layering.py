@@ -5,8 +5,8 @@ Usage: check_layering.py [ROOT]   (default: the repository this file is in)
        check_layering.py --self-test
 
 Fails (exit 1), printing file:line and the rule, when
-- a gRPC or protobuf header is included below server/api (server/cell, the procedure folders,
-  drivers/, storage/);
+- a gRPC or protobuf header is included below server/api (server/cell, server/mock, the
+  procedure folders, drivers/, storage/);
 - SQLite (sqlite3.h, SQLiteCpp) is included outside storage/src (and the storage tests, which
   check the files it writes);
 - drivers/ or storage/ include anything of server/;
@@ -26,7 +26,7 @@ INCLUDE = re.compile(r'^\s*#\s*include\s*[<"]([^>"]+)[>"]')
 SOURCE_SUFFIXES = {".h", ".hpp", ".cpp", ".cc"}
 PROCEDURES = ("server/calibration/", "server/teaching/", "server/localisation/",
               "server/execution/", "server/vision/")
-BELOW_API = ("server/cell/",) + PROCEDURES + ("drivers/", "storage/")
+BELOW_API = ("server/cell/", "server/mock/") + PROCEDURES + ("drivers/", "storage/")
 GRPC = re.compile(r"^(grpc/|grpcpp/|google/protobuf/|google/rpc/)|\.pb\.h$")
 SQLITE = re.compile(r"^(sqlite3\.h|sqlite3ext\.h|SQLiteCpp/)")
 SERVER = re.compile(r"^cellsrv/(cell|api|mock|app)/|^server/")

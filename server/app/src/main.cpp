@@ -16,10 +16,10 @@
 #include <spdlog/spdlog.h>
 
 #include "cellsrv/api/server.h"
+#include "cellsrv/api/sim_service.h"
 #include "cellsrv/app/config.h"
 #include "cellsrv/cell/cell.h"
 #include "cellsrv/mock/mock_hardware.h"
-#include "cellsrv/mock/sim_service.h"
 #include "cellsrv/storage/database.h"
 
 namespace {
@@ -78,7 +78,8 @@ int Run(const cellsrv::app::ServerConfig& config) {
   options.allow_detached_operations = config.allow_detached_operations;
   options.scans.pose_timeout = std::chrono::milliseconds(config.scan_pose_timeout_ms);
   cellsrv::Cell cell(options, std::move(database), std::move(hardware));
-  cellsrv::api::ApiServer server(cell, config.listen_address, {cellsrv::SimServiceFactory(mock)});
+  cellsrv::api::ApiServer server(cell, config.listen_address,
+                                 {cellsrv::api::SimServiceFactory(mock)});
 
   spdlog::info("cell-server {} serving on {} (database {}, schema v{}, cell kind {})",
                cellsrv::Cell::version(), server.address(), cell.database_path(),

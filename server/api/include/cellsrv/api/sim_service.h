@@ -1,20 +1,20 @@
 #pragma once
 
 // cell.v1.SimService: the mock cell's simulation API (ground truth, faults, clock control, the
-// conveyor). Served only by a server whose hardware is the mock cell; the server's procedures
-// never see it.
+// conveyor). Served only by a server whose hardware is the mock cell (its own target,
+// cellsrv_api_sim, so that the rest of the API does not link the simulator); the server's
+// procedures never see it.
 
 #include "cell/v1/sim_service.grpc.pb.h"
 #include "cellsrv/api/server.h"
 #include "cellsrv/api/service_context.h"
 #include "cellsrv/drivers/sim/mock_cell.h"
 
-namespace cellsrv {
+namespace cellsrv::api {
 
 class SimServiceImpl final : public cell::v1::SimService::Service {
  public:
-  SimServiceImpl(sim::MockCell& mock, const api::ServiceContext& context)
-      : mock_(mock), ctx_(context) {}
+  SimServiceImpl(sim::MockCell& mock, const ServiceContext& context) : mock_(mock), ctx_(context) {}
 
   grpc::Status GetRobotTruth(grpc::ServerContext* context,
                              const cell::v1::GetRobotTruthRequest* request,
@@ -45,10 +45,10 @@ class SimServiceImpl final : public cell::v1::SimService::Service {
 
  private:
   sim::MockCell& mock_;
-  api::ServiceContext ctx_;
+  ServiceContext ctx_;
 };
 
 /// Registers the SimService of `mock` with an ApiServer (`mock` must outlive the server).
-api::ApiServer::ServiceFactory SimServiceFactory(sim::MockCell& mock);
+ApiServer::ServiceFactory SimServiceFactory(sim::MockCell& mock);
 
-}  // namespace cellsrv
+}  // namespace cellsrv::api

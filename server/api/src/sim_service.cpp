@@ -1,4 +1,4 @@
-#include "cellsrv/mock/sim_service.h"
+#include "cellsrv/api/sim_service.h"
 
 #include <cmath>
 #include <limits>
@@ -8,14 +8,7 @@
 #include "cellsrv/api/convert_geometry.h"
 #include "cellsrv/api/convert_robot.h"
 
-namespace cellsrv {
-
-using api::FromProto;
-using api::Handle;
-using api::ToProto;
-using api::ToProtoDuration;
-using api::ToProtoPolyline;
-using api::ToProtoVector;
+namespace cellsrv::api {
 
 namespace {
 
@@ -264,10 +257,10 @@ grpc::Status SimServiceImpl::InjectScannerFault(grpc::ServerContext*,
   });
 }
 
-api::ApiServer::ServiceFactory SimServiceFactory(sim::MockCell& mock) {
-  return [&mock](const api::ServiceContext& context) -> std::unique_ptr<grpc::Service> {
+ApiServer::ServiceFactory SimServiceFactory(sim::MockCell& mock) {
+  return [&mock](const ServiceContext& context) -> std::unique_ptr<grpc::Service> {
     return std::make_unique<SimServiceImpl>(mock, context);
   };
 }
 
-}  // namespace cellsrv
+}  // namespace cellsrv::api
