@@ -22,3 +22,11 @@ add_test(NAME lint_clang_tidy
   COMMAND bash "${CMAKE_CURRENT_SOURCE_DIR}/run_clang_tidy.sh" "${PROJECT_SOURCE_DIR}"
           "${PROJECT_BINARY_DIR}")
 set_tests_properties(lint_clang_tidy PROPERTIES LABELS lint TIMEOUT 1800)
+
+# The tidy test's own check: clang-tidy with the repository's .clang-tidy must fail on a file with
+# planted violations, naming them.
+find_program(CLANG_TIDY clang-tidy REQUIRED)
+add_test(NAME lint_clang_tidy_self_test
+  COMMAND bash -c "out=$('${CLANG_TIDY}' --warnings-as-errors='*' '${CMAKE_CURRENT_SOURCE_DIR}/tidy_planted.cpp' -- -std=c++20 2>&1); rc=$?; echo \"$out\"; [ $rc -ne 0 ] && grep -q \"class 'lease_keeper'\" <<<\"$out\" && grep -q \"namespace 'Planted'\" <<<\"$out\" && grep -q \"private member 'name'\" <<<\"$out\" && grep -q performance-unnecessary-value-param <<<\"$out\""
+  WORKING_DIRECTORY "${PROJECT_SOURCE_DIR}")
+set_tests_properties(lint_clang_tidy_self_test PROPERTIES LABELS lint TIMEOUT 120)
