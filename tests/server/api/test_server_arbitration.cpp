@@ -2,6 +2,7 @@
 // through the real services over an in-process gRPC channel against the mock cell.
 
 #include <cmath>
+#include <cstdio>
 #include <thread>
 
 #include <gmock/gmock.h>
@@ -185,6 +186,16 @@ TEST_F(ArbitrationTest, AScanHoldsTheScannerAndTheRobotAndIsUnaffectedByOtherCal
     EXPECT_EQ(holds["scanner"], op);
   });
   EXPECT_EQ(refused, 7);
+  std::printf(
+      "scan alone: %lld profiles, sequences %llu to %llu; interfered with (7 calls "
+      "refused): %lld profiles, sequences %llu to %llu, %lld unpaired\n",
+      static_cast<long long>(alone.profile_count()),
+      static_cast<unsigned long long>(alone.first_sequence()),
+      static_cast<unsigned long long>(alone.last_sequence()),
+      static_cast<long long>(interfered.profile_count()),
+      static_cast<unsigned long long>(interfered.first_sequence()),
+      static_cast<unsigned long long>(interfered.last_sequence()),
+      static_cast<long long>(interfered.unpaired_count()));
   EXPECT_GT(alone.profile_count(), 300);
   EXPECT_EQ(interfered.profile_count(), alone.profile_count());
   EXPECT_EQ(interfered.first_sequence(), alone.first_sequence());
