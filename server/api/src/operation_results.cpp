@@ -19,8 +19,9 @@ void OperationResults::Add(std::type_index type, Packer packer) {
 void OperationResults::CheckCovers(const std::vector<OperationKind>& kinds) const {
   std::vector<std::string> missing;
   for (const auto& k : kinds) {
-    if (!Has(k.result_type))
+    if (!Has(k.result_type)) {
       missing.push_back(fmt::format("{} ({})", k.kind, k.result_type.name()));
+    }
   }
   if (!missing.empty()) {
     throw Error(ErrorCode::kInternal, "UNREGISTERED_RESULT",
