@@ -207,14 +207,36 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
   v1::Pose far = home;
   far.mutable_position()->set_x_mm(home.position().x_mm() + 60.0);
 
-  // The stop ramp at the trials' speed, measured the same way: the test stops a jog itself.
+  const auto go_home = [&] {
+    const pid_t pid =
+        Spawn({CELLCTL_EXE, "--address", server.address(), "--client-name", "home", "robot", "move",
+               "--linear", "--speed-mm-per-s", "100", "--pose", PoseArg(home)},
+              work_ / "cellctl.log");
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    return WIFEXITED(status) && WEXITSTATUS(status) == 0;
+  };
+  // The stop ramp at the trials' speeds, measured the same way: the test stops a jog and a
+  // move itself, mid-motion, and times the ramp from the stop to rest.
   double ramp_s = 0.0;
-  for (int i = 0; i < 3; ++i) {
-    const std::string name = "ramp-" + std::to_string(i);
-    const pid_t pid = Spawn(
-        {CELLCTL_EXE, "--address", server.address(), "--client-name", name, "robot", "jog",
-         "--frame", "base", "--axis", "x", "--speed", i % 2 ? "-30" : "30", "--duration-s", "1"},
-        work_ / "cellctl.log");
+  for (int i = 0; i < 4; ++i) {
+    ASSERT_TRUE(go_home());
+    const bool jog = i % 2 == 0;
+    std::vector<std::string> args = {
+        CELLCTL_EXE, "--address", server.address(), "--client-name", "ramp-" + std::to_string(i),
+        "robot"};
+    if (jog) {
+      for (const char* a :
+           {"jog", "--frame", "base", "--axis", "x", "--speed", "30", "--duration-s", "1"}) {
+        args.push_back(a);
+      }
+    } else {
+      for (const char* a : {"move", "--linear", "--speed-mm-per-s", "30", "--pose"}) {
+        args.push_back(a);
+      }
+      args.push_back(PoseArg(far));
+    }
+    const pid_t pid = Spawn(args, work_ / "cellctl.log");
     ASSERT_GT(pid, 0);
     std::this_thread::sleep_for(milliseconds(600));
     grpc::ClientContext context;
@@ -228,23 +250,15 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
     ASSERT_GT(rest, 0) << "the robot did not come to rest after a stop";
     ramp_s = std::max(ramp_s, rest - stop_time);
   }
-  // One controller cycle of slack for the state that shows the rest.
-  const double bound_s = timeout_s + ramp_s + 0.004;
+  // The deadman's own granularity on top: the watchdog's period (2 ms) and two controller cycles
+  // (the stop takes effect on the next cycle, and the rest shows on a cycle).
+  const double bound_s = timeout_s + ramp_s + 0.002 + 0.008;
 
   std::mt19937_64 rng(20261215);
   std::uniform_real_distribution<double> delay_s(0.15, 1.0);
   double worst_s = 0.0;
   int jog_trials = 0;
   int move_trials = 0;
-  const auto go_home = [&] {
-    const pid_t pid =
-        Spawn({CELLCTL_EXE, "--address", server.address(), "--client-name", "home", "robot", "move",
-               "--linear", "--speed-mm-per-s", "100", "--pose", PoseArg(home)},
-              work_ / "cellctl.log");
-    int status = 0;
-    ::waitpid(pid, &status, 0);
-    return WIFEXITED(status) && WEXITSTATUS(status) == 0;
-  };
   for (int trial = 0; trial < 100; ++trial) {
     // Every trial starts at home, so each jog and each move lasts longer than the latest kill.
     ASSERT_TRUE(go_home()) << "trial " << trial << ": could not return home (see cellctl.log)";
@@ -328,7 +342,7 @@ TEST_F(DeadmanTest, AKilledLeaseHolderStopsTheRobotWithinTheTimeoutPlusTheRamp) 
   RecordProperty("bound_ms", static_cast<int>(bound_s * 1000.0));
   std::printf(
       "deadman: %d jog and %d move trials, worst %.1f ms from the last heartbeat to rest "
-      "(bound %.1f ms = lease timeout %.0f ms + stop ramp %.1f ms + one cycle)\n",
+      "(bound %.1f ms = lease timeout %.0f ms + stop ramp %.1f ms + watchdog and two cycles)\n",
       jog_trials, move_trials, worst_s * 1e3, bound_s * 1e3, timeout_s * 1e3, ramp_s * 1e3);
 }
 
