@@ -22,8 +22,10 @@ import signal
 import subprocess
 import threading
 import time
+import contextlib
 from pathlib import Path
-from typing import IO, Any, Callable, Generic, Iterable, List, Optional, Sequence, TypeVar
+from typing import (IO, Any, Callable, Generic, Iterable, Iterator, List, Optional, Sequence,
+                    TypeVar)
 
 _T = TypeVar("_T")
 
@@ -182,6 +184,20 @@ def binary_from_env(variable: str) -> Path:
     if not value or not Path(value).is_file():
         raise RuntimeError(f"set {variable} to the binary under test (got {value!r})")
     return Path(value)
+
+
+@contextlib.contextmanager
+def running_server(work: Path, extra_args: Sequence[str] = ()) -> Iterator["ServerProcess"]:
+    """The cell-server of $CELL_SERVER on a free port, data in `work`/data, for the block; on
+    leaving it the server gets SIGTERM and must exit 0 (its log in the assertion otherwise)."""
+    process = ServerProcess(binary_from_env("CELL_SERVER"), work / "data", work,
+                            extra_args=list(extra_args))
+    process.start()
+    try:
+        yield process
+    finally:
+        code = process.stop(timeout_s=10.0)
+        assert code == 0, f"cell-server exited with {code}:\n{process.log()}"
 
 
 def write_mock_cell_config(

@@ -16,7 +16,7 @@ import grpc
 import pytest
 
 from cellclient import CellClient, CellError, unpack_response
-from cellclient.testing import binary_from_env, Recorder, ServerProcess, write_mock_cell_config
+from cellclient.testing import running_server, Recorder, ServerProcess, write_mock_cell_config
 from cell.v1 import (
     cell_service_pb2, operation_pb2, robot_service_pb2, sensor_service_pb2, sim_service_pb2)
 from google.rpc import error_details_pb2, status_pb2
@@ -27,24 +27,13 @@ REAL_TIME_FACTOR = 5.0
 FAILED_PRECONDITION = grpc.StatusCode.FAILED_PRECONDITION
 
 
-def server_binary() -> Path:
-    """The cell-server under test, from $CELL_SERVER (a missing binary fails, never skips)."""
-    return binary_from_env("CELL_SERVER")
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
     """One cell-server for this module, on a free port with its own data directory."""
     work = tmp_path_factory.mktemp("cellclient")
     config = write_mock_cell_config(work / "mock-cell.toml", REAL_TIME_FACTOR)
-    process = ServerProcess(
-        server_binary(), work / "data", work, extra_args=["--mock-cell-config", str(config)])
-    process.start()
-    try:
+    with running_server(work, ["--mock-cell-config", str(config)]) as process:
         yield process
-    finally:
-        code = process.stop(timeout_s=10.0)
-        assert code == 0, f"cell-server exited with {code}:\n{process.log()}"
 
 
 @pytest.fixture

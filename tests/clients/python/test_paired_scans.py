@@ -28,7 +28,7 @@ import grpc
 import pytest
 
 from cellclient import CellClient, CellError, make_pose, unpack_response
-from cellclient.testing import binary_from_env, Recorder, ServerProcess, write_mock_cell_config
+from cellclient.testing import running_server, Recorder, ServerProcess, write_mock_cell_config
 from cell.v1 import geometry_pb2, robot_service_pb2, sensor_service_pb2
 
 #: Simulated seconds per wall second: the 30 s of cell time below take about 6 s.
@@ -54,11 +54,6 @@ POSITION_TOLERANCE_MM = 1e-4
 ORIENTATION_TOLERANCE = 1e-6
 
 
-def server_binary() -> Path:
-    """The cell-server under test, from $CELL_SERVER (a missing binary fails, never skips)."""
-    return binary_from_env("CELL_SERVER")
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
     work = tmp_path_factory.mktemp("paired-scans")
@@ -67,15 +62,8 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
         work / "mock-cell.toml", REAL_TIME_FACTOR, "[scanner]\npoints_per_profile = 160\n")
     # A lease timeout of 1 s: this test checks pairing, not the deadman, and its Python
     # threads read 2,250 messages per wall second on a small machine.
-    process = ServerProcess(
-        server_binary(), work / "data", work,
-        extra_args=["--mock-cell-config", str(config), "--lease-timeout-ms", "1000"])
-    process.start()
-    try:
+    with running_server(work, ["--mock-cell-config", str(config), "--lease-timeout-ms", "1000"]) as process:
         yield process
-    finally:
-        code = process.stop(timeout_s=10.0)
-        assert code == 0, f"cell-server exited with {code}:\n{process.log()}"
 
 
 @pytest.fixture
