@@ -8,7 +8,7 @@ find_package(SQLite3 REQUIRED)
 find_package(SQLiteCpp REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(tomlplusplus REQUIRED)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 # The mock cell's ray casting (drivers/sim/scene).
 find_package(embree 3 REQUIRED)
 
@@ -30,4 +30,10 @@ if(CELL_BUILD_TESTS)
 endif()
 if(CELL_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
+  # PCL is only the reference that bench_sphere_fit measures the sphere fit against. Its
+  # segmentation needs features, which would look for VTK (whose CMake config wants MPI and Qt);
+  # the benchmark uses no VTK code, so VTK is not looked for.
+  set(CMAKE_DISABLE_FIND_PACKAGE_VTK TRUE)
+  find_package(PCL 1.13 REQUIRED COMPONENTS common sample_consensus segmentation)
+  unset(CMAKE_DISABLE_FIND_PACKAGE_VTK)
 endif()

@@ -1,6 +1,8 @@
 # The gRPC edge: one handler file per service, the one exception-to-status wrapper, proto
 # conversion per domain.
 add_library(cellsrv_api STATIC
+  src/calibration_service.cpp
+  src/convert_calibration.cpp
   src/cell_service.cpp
   src/convert_cell.cpp
   src/convert_geometry.cpp

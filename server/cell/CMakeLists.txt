@@ -2,12 +2,20 @@
 # paired scans. Hardware reaches it through the CellHardware interface.
 configure_file(src/version.h.in "${CMAKE_CURRENT_BINARY_DIR}/generated/cellsrv/cell/version.h"
   @ONLY)
-add_library(cellsrv_cell STATIC src/cell.cpp src/errors.cpp src/lease.cpp src/motion.cpp
+add_library(cellsrv_cell STATIC
+  src/calibration.cpp
+  src/calibration_laser.cpp
+  src/calibration_tool.cpp
+  src/cell.cpp
+  src/errors.cpp
+  src/lease.cpp
+  src/motion.cpp
   src/operations.cpp
   src/paired_scans.cpp)
 cell_project_target(cellsrv_cell)
 target_include_directories(cellsrv_cell
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
   PRIVATE "${CMAKE_CURRENT_BINARY_DIR}/generated")
-target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers Threads::Threads
+target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers cellsrv_calibration
+  cellsrv_vision Threads::Threads
   PRIVATE spdlog::spdlog fmt::fmt)

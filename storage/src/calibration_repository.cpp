@@ -1,10 +1,13 @@
 #include "cellsrv/storage/calibration_repository.h"
 
 #include <cmath>
+#include <map>
 
 #include <fmt/format.h>
+#include <sqlite3.h>
 
 #include "cellsrv/storage/errors.h"
+#include "pose_codec.h"
 #include "repository_util.h"
 
 namespace cellsrv::storage {
@@ -18,11 +21,79 @@ using internal::Translated;
 constexpr const char* kColumns =
     "c.id, c.kind, c.display_name, c.x_mm, c.y_mm, c.z_mm, c.qw, c.qx, c.qy, c.qz, "
     "c.camera_parameters, c.rms_residual_mm, c.inliers, c.iterations, c.converged, "
-    "c.produced_by, c.create_time_us, a.calibration_id IS NOT NULL";
+    "c.produced_by, c.create_time_us, a.calibration_id IS NOT NULL, c.inputs, "
+    "c.covariance_labels, c.covariance";
 constexpr const char* kFrom =
     " FROM calibrations AS c LEFT JOIN active_calibrations AS a ON a.calibration_id = c.id";
 
-Calibration ReadCalibration(const SQLite::Statement& s) {
+// The schema stores the labels comma-separated, which is why a label must not hold a comma.
+constexpr char kLabelSeparator = ',';
+
+std::string JoinLabels(const std::vector<std::string>& labels) {
+  std::string joined;
+  for (std::size_t i = 0; i < labels.size(); ++i) {
+    if (i > 0) {
+      joined += kLabelSeparator;
+    }
+    joined += labels[i];
+  }
+  return joined;
+}
+
+std::vector<std::string> SplitLabels(const std::string& joined) {
+  std::vector<std::string> labels;
+  if (joined.empty()) {
+    return labels;
+  }
+  std::size_t begin = 0;
+  for (;;) {
+    const std::size_t end = joined.find(kLabelSeparator, begin);
+    labels.push_back(joined.substr(begin, end - begin));
+    if (end == std::string::npos) {
+      return labels;
+    }
+    begin = end + 1;
+  }
+}
+
+// Reads the report's child rows and the covariance (columns 18-20 of kColumns).
+void ReadReport(internal::Connection& connection, const SQLite::Statement& s, Calibration& c) {
+  CalibrationReport& report = c.report;
+  report.inputs = s.getColumn(18).getString();
+  report.covariance_labels = SplitLabels(s.getColumn(19).getString());
+  const std::size_t n = report.covariance_labels.size();
+  const SQLite::Column covariance = s.getColumn(20);
+  // The schema's CHECK holds this; a file edited with CHECKs ignored must not make us read past
+  // the blob.
+  if (static_cast<std::size_t>(covariance.getBytes()) != n * n * sizeof(double)) {
+    throw DatabaseError(SQLITE_CORRUPT, fmt::format("{}: covariance holds {} bytes for {} labels",
+                                                    CalibrationRepository::ResourceName(c.id),
+                                                    covariance.getBytes(), n));
+  }
+  report.covariance.resize(n * n);
+  if (n > 0) {
+    internal::DecodeDoubles(static_cast<const std::uint8_t*>(covariance.getBlob()),
+                            report.covariance);
+  }
+  {
+    StatementUse f = connection.Use(
+        "SELECT name, value FROM calibration_figures WHERE calibration_id = ? ORDER BY position");
+    f->bindNoCopy(1, c.id);
+    while (f->executeStep()) {
+      report.figures.push_back({f->getColumn(0).getString(), f->getColumn(1).getDouble()});
+    }
+  }
+  StatementUse p = connection.Use(
+      "SELECT stage, x_mm, y_mm, z_mm, qw, qx, qy, qz, residual_mm FROM calibration_poses "
+      "WHERE calibration_id = ? ORDER BY pose_index");
+  p->bindNoCopy(1, c.id);
+  while (p->executeStep()) {
+    report.poses.push_back(
+        {p->getColumn(0).getString(), internal::ReadPose(*p, 1), p->getColumn(8).getDouble()});
+  }
+}
+
+Calibration ReadCalibration(internal::Connection& connection, const SQLite::Statement& s) {
   Calibration c;
   c.id = s.getColumn(0).getString();
   c.kind = CalibrationKindFromString("kind", s.getColumn(1).getString());
@@ -40,7 +111,118 @@ Calibration ReadCalibration(const SQLite::Statement& s) {
   c.produced_by = s.getColumn(15).getString();
   c.create_time_us = s.getColumn(16).getInt64();
   c.active = s.getColumn(17).getInt() != 0;
+  ReadReport(connection, s, c);
   return c;
+}
+
+bool IsSnakeCase(std::string_view name) {
+  if (name.empty() || name.front() < 'a' || name.front() > 'z') {
+    return false;
+  }
+  for (const char ch : name) {
+    if (!((ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_')) {
+      return false;
+    }
+  }
+  return true;
+}
+
+void ValidateReport(const CalibrationReport& report) {
+  std::map<std::string_view, std::size_t> figure_positions;
+  for (std::size_t i = 0; i < report.figures.size(); ++i) {
+    const CalibrationFigure& figure = report.figures[i];
+    if (!IsSnakeCase(figure.name)) {
+      const std::string field = fmt::format("report.figures[{}].name", i);
+      throw InvalidArgumentError(
+          field, fmt::format("{} \"{}\" is not snake_case ([a-z][a-z0-9_]*, ending in its unit "
+                             "where it has one, e.g. rms_residual_mm)",
+                             field, figure.name));
+    }
+    const auto [first, inserted] = figure_positions.emplace(figure.name, i);
+    if (!inserted) {
+      const std::string field = fmt::format("report.figures[{}].name", i);
+      throw InvalidArgumentError(
+          field, fmt::format("{} \"{}\" repeats report.figures[{}].name (names are unique)", field,
+                             figure.name, first->second));
+    }
+    if (!std::isfinite(figure.value)) {
+      const std::string field = fmt::format("report.figures[{}].value", i);
+      throw InvalidArgumentError(
+          field, fmt::format("{} ({}) must be finite, got {}", field, figure.name, figure.value));
+    }
+  }
+  for (std::size_t i = 0; i < report.poses.size(); ++i) {
+    const CalibrationPose& pose = report.poses[i];
+    internal::RequireNonEmpty(fmt::format("report.poses[{}].stage", i), pose.stage);
+    internal::ValidatePose(pose.T_base_wrist,
+                           [i] { return fmt::format("report.poses[{}].T_base_wrist", i); });
+    if (!std::isfinite(pose.residual_mm) || pose.residual_mm < 0.0) {
+      const std::string field = fmt::format("report.poses[{}].residual_mm", i);
+      throw InvalidArgumentError(
+          field, fmt::format("{} must be finite and >= 0, got {}", field, pose.residual_mm));
+    }
+  }
+  const std::vector<std::string>& labels = report.covariance_labels;
+  std::map<std::string_view, std::size_t> label_positions;
+  for (std::size_t i = 0; i < labels.size(); ++i) {
+    const std::string field = fmt::format("report.covariance_labels[{}]", i);
+    internal::RequireNonEmpty(field, labels[i]);
+    if (labels[i].find(kLabelSeparator) != std::string::npos) {
+      throw InvalidArgumentError(
+          field, fmt::format("{} \"{}\" must not contain a comma (labels are stored "
+                             "comma-separated)",
+                             field, labels[i]));
+    }
+    const auto [first, inserted] = label_positions.emplace(labels[i], i);
+    if (!inserted) {
+      throw InvalidArgumentError(
+          field, fmt::format("{} \"{}\" repeats report.covariance_labels[{}] (labels are unique)",
+                             field, labels[i], first->second));
+    }
+  }
+  const std::size_t n = labels.size();
+  if (report.covariance.size() != n * n) {
+    throw InvalidArgumentError(
+        "report.covariance",
+        fmt::format("report.covariance has {} values; {} covariance_labels need {} ({}^2, "
+                    "row-major)",
+                    report.covariance.size(), n, n * n, n));
+  }
+  for (std::size_t k = 0; k < report.covariance.size(); ++k) {
+    if (!std::isfinite(report.covariance[k])) {
+      throw InvalidArgumentError(
+          "report.covariance",
+          fmt::format("report.covariance[{}] (row {}, column {}) must be finite, got {}", k,
+                      labels[k / n], labels[k % n], report.covariance[k]));
+    }
+  }
+}
+
+// Inserts the report's child rows; the calibration row must already be there (foreign keys).
+void InsertReport(internal::Connection& connection, const Calibration& c) {
+  const CalibrationReport& report = c.report;
+  for (std::size_t i = 0; i < report.figures.size(); ++i) {
+    StatementUse s = connection.Use(
+        "INSERT INTO calibration_figures (calibration_id, position, name, value) "
+        "VALUES (?, ?, ?, ?)");
+    s->bindNoCopy(1, c.id);
+    s->bind(2, static_cast<std::int64_t>(i));
+    s->bindNoCopy(3, report.figures[i].name);
+    s->bind(4, report.figures[i].value);
+    s->exec();
+  }
+  for (std::size_t i = 0; i < report.poses.size(); ++i) {
+    const CalibrationPose& pose = report.poses[i];
+    StatementUse s = connection.Use(
+        "INSERT INTO calibration_poses (calibration_id, pose_index, stage, x_mm, y_mm, z_mm, qw, "
+        "qx, qy, qz, residual_mm) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+    s->bindNoCopy(1, c.id);
+    s->bind(2, static_cast<std::int64_t>(i));
+    s->bindNoCopy(3, pose.stage);
+    internal::BindPose(*s, 4, pose.T_base_wrist);
+    s->bind(11, pose.residual_mm);
+    s->exec();
+  }
 }
 
 void Validate(const Calibration& c) {
@@ -84,6 +266,7 @@ void Validate(const Calibration& c) {
     throw InvalidArgumentError(
         "quality.iterations", fmt::format("quality.iterations must be >= 0, got {}", q.iterations));
   }
+  ValidateReport(c.report);
 }
 
 void SetActive(internal::Connection& connection, CalibrationKind kind, const std::string& id,
@@ -134,6 +317,9 @@ Calibration CalibrationRepository::Create(const Calibration& calibration, Activa
   const std::string name = ResourceName(calibration.id);
   Calibration stored = calibration;
   stored.create_time_us = internal::TimeOrNow(calibration.create_time_us);
+  const std::string covariance_labels = JoinLabels(stored.report.covariance_labels);
+  Blob covariance(stored.report.covariance.size() * sizeof(double));
+  internal::EncodeDoubles(stored.report.covariance, covariance.data());
   auto& connection = ConnectionOf(db_);
   return Translated(fmt::format("creating {}", name), [&] {
     Transaction transaction(db_);
@@ -144,7 +330,8 @@ Calibration CalibrationRepository::Create(const Calibration& calibration, Activa
       StatementUse s = connection.Use(
           "INSERT INTO calibrations (id, kind, display_name, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
           "camera_parameters, rms_residual_mm, inliers, iterations, converged, produced_by, "
-          "create_time_us) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+          "create_time_us, inputs, covariance_labels, covariance) "
+          "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
       s->bindNoCopy(1, stored.id);
       internal::BindText(*s, 2, ToString(stored.kind));
       s->bindNoCopy(3, stored.display_name);
@@ -160,8 +347,14 @@ Calibration CalibrationRepository::Create(const Calibration& calibration, Activa
       s->bind(15, stored.quality.converged ? 1 : 0);
       s->bindNoCopy(16, stored.produced_by);
       s->bind(17, stored.create_time_us);
+      s->bindNoCopy(18, stored.report.inputs);
+      s->bind(19, covariance_labels);
+      if (!covariance.empty()) {
+        internal::BindBlob(*s, 20, covariance);
+      }  // else NULL: no covariance.
       s->exec();
     }
+    InsertReport(connection, stored);
     // A kind's first calibration becomes active either way: exactly one is active per kind.
     SetActive(connection, stored.kind, stored.id, activation == Activation::kActivate);
     {
@@ -186,7 +379,7 @@ Calibration CalibrationRepository::Get(const std::string& id) {
     if (!s->executeStep()) {
       throw NotFoundError(name);
     }
-    return ReadCalibration(*s);
+    return ReadCalibration(connection, *s);
   });
 }
 
@@ -203,7 +396,7 @@ Calibration CalibrationRepository::GetActive(CalibrationKind kind) {
           "calibrations",
           fmt::format("no {} calibration is active: none has been created", ToString(kind)));
     }
-    return ReadCalibration(*s);
+    return ReadCalibration(connection, *s);
   });
 }
 
@@ -243,7 +436,8 @@ Page<Calibration> CalibrationRepository::List(const PageRequest& request,
     const std::string scope =
         kind.has_value() ? fmt::format("calibrations?kind={}", ToString(*kind)) : "calibrations";
     return internal::RunListQuery<Calibration>(
-        connection, sql, scope, request, extra, ReadCalibration,
+        connection, sql, scope, request, extra,
+        [&](const SQLite::Statement& s) { return ReadCalibration(connection, s); },
         [](const Calibration& c) { return std::pair(c.create_time_us, c.id); });
   });
 }
@@ -280,6 +474,7 @@ void CalibrationRepository::Delete(const std::string& id) {
                                   "WHERE calibration_id = ? LIMIT 1",
                                   id, name, "referenceParts");
     {
+      // The report's rows go with it (ON DELETE CASCADE).
       StatementUse del = connection.Use("DELETE FROM calibrations WHERE id = ?");
       del->bindNoCopy(1, id);
       del->exec();

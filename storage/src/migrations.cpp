@@ -178,9 +178,60 @@ CREATE VIEW run_tracking_error (run_id, sample_index, s_mm, error_mm) AS
   FROM runs AS r JOIN slot ON slot.i < r.sample_count;
 )sql";
 
+// A calibration's quality report: what it was computed from, named quality figures, the robot
+// poses it used with their residuals, and the covariance of its parameters. The figures and
+// poses are the calibration's own parts, so unlike the references to calibrations elsewhere
+// their keys cascade: deleting a version deletes its report. Like the version itself they are
+// immutable. Versions stored before this migration read back with an empty report.
+constexpr const char* kSchemaV3 = R"sql(
+ALTER TABLE calibrations ADD COLUMN inputs TEXT NOT NULL DEFAULT '';
+-- Names of the covariance's rows and columns, comma-separated (labels hold no comma); '' for none.
+ALTER TABLE calibrations ADD COLUMN covariance_labels TEXT NOT NULL DEFAULT '';
+-- The covariance, row-major, as packed little-endian doubles (see pose_codec.h): 8 bytes times
+-- the number of labels squared; NULL without labels.
+ALTER TABLE calibrations ADD COLUMN covariance BLOB CHECK (
+  CASE
+    WHEN covariance IS NULL THEN covariance_labels = ''
+    ELSE covariance_labels <> '' AND typeof(covariance) = 'blob' AND length(covariance) =
+      8 * (length(covariance_labels) - length(replace(covariance_labels, ',', '')) + 1)
+        * (length(covariance_labels) - length(replace(covariance_labels, ',', '')) + 1)
+  END);
+
+CREATE TABLE calibration_figures (
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id) ON DELETE CASCADE,
+  position INTEGER NOT NULL CHECK (position >= 0),
+  -- snake_case, ending in its unit where it has one (rms_residual_mm, condition_number).
+  name TEXT NOT NULL CHECK (name GLOB '[a-z]*' AND name NOT GLOB '*[^a-z0-9_]*'),
+  value REAL NOT NULL,
+  PRIMARY KEY (calibration_id, position),
+  UNIQUE (calibration_id, name)
+) WITHOUT ROWID;
+CREATE TRIGGER calibration_figures_are_immutable BEFORE UPDATE ON calibration_figures
+BEGIN
+  SELECT RAISE(ABORT, 'calibration reports are immutable');
+END;
+
+-- The robot poses a calibration used: T_base_wrist (the flange pose the controller reported)
+-- and its residual in the final fit.
+CREATE TABLE calibration_poses (
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id) ON DELETE CASCADE,
+  pose_index INTEGER NOT NULL CHECK (pose_index >= 0),
+  stage TEXT NOT NULL CHECK (stage <> ''),
+  x_mm REAL NOT NULL, y_mm REAL NOT NULL, z_mm REAL NOT NULL,
+  qw REAL NOT NULL, qx REAL NOT NULL, qy REAL NOT NULL, qz REAL NOT NULL,
+  residual_mm REAL NOT NULL CHECK (residual_mm >= 0),
+  PRIMARY KEY (calibration_id, pose_index)
+) WITHOUT ROWID;
+CREATE TRIGGER calibration_poses_are_immutable BEFORE UPDATE ON calibration_poses
+BEGIN
+  SELECT RAISE(ABORT, 'calibration reports are immutable');
+END;
+)sql";
+
 constexpr Migration kMigrations[] = {
     {1, "tables for calibrations, edge models, reference parts, paths, runs, audit log", kSchemaV1},
     {2, "views path_poses and run_tracking_error over the packed data", kSchemaV2},
+    {3, "calibration reports: inputs, figures, poses and covariance", kSchemaV3},
 };
 
 int ReadUserVersion(SQLite::Database& db) { return db.execAndGet("PRAGMA user_version").getInt(); }

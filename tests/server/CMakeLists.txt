@@ -1,5 +1,8 @@
-# Tests of server/: the core (cell/), the gRPC services in process against the mock cell
-# (api/) and the process configuration (app/). mock_cell_fixture.h is shared by api/.
+# Tests of server/: the procedures' algorithms (calibration/, vision/), the core (cell/), the
+# gRPC services in process against the mock cell (api/) and the process configuration (app/).
+# mock_cell_fixture.h is shared by api/.
+add_subdirectory(calibration)
+add_subdirectory(vision)
 add_subdirectory(cell)
 add_subdirectory(api)
 add_subdirectory(app)

@@ -111,13 +111,18 @@ class MockCellApiTest : public ::testing::Test {
       : seed_(seed), real_time_factor_(real_time_factor) {}
 
   void SetUp() override {
-    sim::MockCellConfig config;
-    config.seed = seed_;
-    config.real_time_factor = real_time_factor_;
-    auto hardware = std::make_unique<MockHardware>(config);
+    config_.seed = seed_;
+    config_.real_time_factor = real_time_factor_;
+    ConfigureMock(config_);
+    StartCell();
+  }
+
+  /// Builds the mock cell, the Cell on `database_path_`, the server, the stubs and the lease.
+  void StartCell() {
+    auto hardware = std::make_unique<MockHardware>(config_);
     mock_ = &hardware->mock();
-    cell_ =
-        std::make_unique<Cell>(options_, storage::Database::Open(":memory:"), std::move(hardware));
+    cell_ = std::make_unique<Cell>(options_, storage::Database::Open(database_path_),
+                                   std::move(hardware));
     server_ =
         std::make_unique<ApiServer>(*cell_, "127.0.0.1:0", std::vector{SimServiceFactory(*mock_)});
     channel_ = server_->InProcessChannel();
@@ -129,11 +134,21 @@ class MockCellApiTest : public ::testing::Test {
     lease_ = std::make_unique<TestLease>(channel_, "test");
     ASSERT_FALSE(lease_->lease_id().empty()) << lease_->status().error_message();
   }
+
+  /// A server restart: everything goes down and comes back on the same database (a file one:
+  /// set database_path_) with a fresh mock cell of the same configuration.
+  void RestartCell() {
+    TearDown();
+    StartCell();
+  }
   void TearDown() override {
     lease_.reset();
     server_.reset();
     cell_.reset();
   }
+
+  /// Changes the mock cell's configuration before the cell is built (errors off, ...).
+  virtual void ConfigureMock(sim::MockCellConfig& /*config*/) {}
 
   /// Adds the fixture's lease to a call.
   void Lease(grpc::ClientContext& context) const { lease_->Apply(context); }
@@ -159,6 +174,8 @@ class MockCellApiTest : public ::testing::Test {
 
   std::uint64_t seed_;
   double real_time_factor_;
+  sim::MockCellConfig config_;
+  std::string database_path_ = ":memory:";
   Cell::Options options_;
   sim::MockCell* mock_ = nullptr;
   std::unique_ptr<Cell> cell_;

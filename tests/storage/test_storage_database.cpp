@@ -10,6 +10,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "cellsrv/storage/calibration_repository.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/edge_model_repository.h"
 #include "cellsrv/storage/errors.h"
@@ -22,6 +23,7 @@ namespace {
 
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
+using testing::MakeCalibration;
 using testing::MakeEdgeModel;
 using testing::ScratchDir;
 
@@ -37,7 +39,7 @@ TEST(StorageDatabaseTest, InMemoryDatabaseIsMigrated) {
   auto db = Database::Open(":memory:");
   EXPECT_EQ(db->path(), ":memory:");
   EXPECT_EQ(db->schema_version(), Database::supported_schema_version());
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2));
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3));
   EXPECT_EQ(QueryInt(*db, "SELECT foreign_keys FROM pragma_foreign_keys"), 1);
   EXPECT_EQ(db->IntegrityCheck(), "ok");
 }
@@ -58,14 +60,14 @@ TEST(StorageDatabaseTest, MigratesAnEmptyFileOnceAndReopensWithoutMigrating) {
   const std::string file = dir.File("cell.db");
   {
     auto db = Database::Open(file);
-    EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2));
-    EXPECT_EQ(db->schema_version(), 2);
+    EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3));
+    EXPECT_EQ(db->schema_version(), 3);
     EdgeModelRepository(*db).Create(MakeEdgeModel("edge-1"));
   }
   for (int reopen = 0; reopen < 2; ++reopen) {
     auto db = Database::Open(file);
     EXPECT_TRUE(db->applied_migrations().empty());
-    EXPECT_EQ(db->schema_version(), 2);
+    EXPECT_EQ(db->schema_version(), 3);
     // Re-running migration 1 would have failed (tables exist) or wiped data; the data is there.
     EXPECT_EQ(EdgeModelRepository(*db).Get("edge-1").display_name, "Edge edge-1");
   }
@@ -80,8 +82,61 @@ TEST(StorageDatabaseTest, UpgradeAppliesOnlyTheMissingMigrations) {
     EXPECT_THAT(internal::ApplyMigrations(raw, file, all.first(1)), ElementsAre(1));
   }
   auto db = Database::Open(file);
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(2));
-  EXPECT_EQ(db->schema_version(), 2);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(2, 3));
+  EXPECT_EQ(db->schema_version(), 3);
+}
+
+TEST(StorageDatabaseTest, Version2FileMigratesAndItsCalibrationsReadBackWithAnEmptyReport) {
+  ScratchDir dir("upgrade-v2");
+  const std::string file = dir.File("cell.db");
+  {
+    // A file as a version-2 build left it, with a calibration in the version-2 columns.
+    SQLite::Database raw(file, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+    EXPECT_THAT(internal::ApplyMigrations(raw, file, internal::SchemaMigrations().first(2)),
+                ElementsAre(1, 2));
+    raw.exec(
+        "INSERT INTO calibrations (id, kind, display_name, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
+        "rms_residual_mm, inliers, iterations, converged, produced_by, create_time_us) "
+        "VALUES ('laser-old', 'laser', 'Old laser', 1.5, -2.25, 130, 1, 0, 0, 0, 0.03, 300, 9, 1, "
+        "'operations/calibrate-laser-1', 1000);"
+        "INSERT INTO active_calibrations (kind, calibration_id) VALUES ('laser', 'laser-old');");
+  }
+  auto db = Database::Open(file);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(3));
+  EXPECT_EQ(db->schema_version(), 3);
+  EXPECT_EQ(db->IntegrityCheck(), "ok");
+  EXPECT_TRUE(db->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
+
+  CalibrationRepository calibrations(*db);
+  const Calibration old = calibrations.Get("laser-old");
+  EXPECT_EQ(old.display_name, "Old laser");
+  EXPECT_EQ(old.quality.inliers, 300);
+  EXPECT_EQ(old.produced_by, "operations/calibrate-laser-1");
+  EXPECT_TRUE(old.active);
+  EXPECT_TRUE(old.report.inputs.empty());
+  EXPECT_TRUE(old.report.figures.empty());
+  EXPECT_TRUE(old.report.poses.empty());
+  EXPECT_TRUE(old.report.covariance_labels.empty());
+  EXPECT_TRUE(old.report.covariance.empty());
+
+  // The migrated file takes new versions with a report, and the old one can still be deleted.
+  Calibration next = MakeCalibration("laser-new", CalibrationKind::kLaser, 2000);
+  next.report.inputs = "ball at (350, -250, 60) mm";
+  next.report.figures = {{"rms_residual_mm", 0.02}};
+  next.report.poses = {{"translation", *next.T_wrist_x, 0.01}};
+  next.report.covariance_labels = {"tx_mm", "ty_mm"};
+  next.report.covariance = {1e-4, 0.0, 0.0, 2e-4};
+  calibrations.Create(next);
+  calibrations.Delete("laser-old");
+  const Calibration got = calibrations.GetActive(CalibrationKind::kLaser);
+  EXPECT_EQ(got.id, "laser-new");
+  EXPECT_EQ(got.report.inputs, next.report.inputs);
+  ASSERT_EQ(got.report.figures.size(), 1u);
+  EXPECT_EQ(got.report.figures[0].value, 0.02);
+  ASSERT_EQ(got.report.poses.size(), 1u);
+  EXPECT_EQ(got.report.poses[0].stage, "translation");
+  EXPECT_EQ(got.report.covariance, next.report.covariance);
+  EXPECT_EQ(db->IntegrityCheck(), "ok");
 }
 
 TEST(StorageDatabaseTest, FailedMigrationRollsBackAndKeepsTheVersion) {
@@ -107,11 +162,11 @@ TEST(StorageDatabaseTest, RefusesAFileFromANewerSchema) {
     FAIL() << "expected SchemaVersionError";
   } catch (const SchemaVersionError& e) {
     EXPECT_EQ(e.file_version(), 99);
-    EXPECT_EQ(e.supported_version(), 2);
+    EXPECT_EQ(e.supported_version(), 3);
     EXPECT_EQ(e.resource_name(), file);
     EXPECT_THAT(e.what(), HasSubstr(file));
     EXPECT_THAT(e.what(), HasSubstr("schema version 99"));
-    EXPECT_THAT(e.what(), HasSubstr("newer than version 2"));
+    EXPECT_THAT(e.what(), HasSubstr("newer than version 3"));
   }
   // Refusing did not touch the file.
   SQLite::Database raw(file);

@@ -1,6 +1,9 @@
 // Calibrations, edge models, reference parts, runs and the audit log: standard methods, paging,
 // errors, traceability.
 
+#include <bit>
+#include <functional>
+#include <limits>
 #include <set>
 
 #include <gmock/gmock.h>
@@ -25,6 +28,7 @@ using ::testing::HasSubstr;
 using testing::MakeCalibration;
 using testing::MakeEdgeModel;
 using testing::MakePath;
+using testing::ScratchDir;
 
 // Asserts that `body` throws E whose message contains `message`; returns a copy of it.
 template <typename E, typename Body>
@@ -248,6 +252,262 @@ TEST_F(StorageRepositoriesTest, CalibrationListPagesInCreationOrder) {
                 "page_size must not be negative, got -1")
                 .field(),
             "page_size");
+}
+
+// --- Calibration reports ----------------------------------------------------------------------
+
+// A full report, deterministic for a seed. The covariance holds -0.0 and a subnormal so that a
+// round trip of the packed blob that is not bit-exact shows.
+CalibrationReport MakeReport(std::uint64_t seed) {
+  CalibrationReport report;
+  report.inputs = "ball at (350, -250, 60) mm from the configuration; 5 sweeps of 400 profiles";
+  report.figures = {{"rms_residual_mm", 0.021},
+                    {"condition_number", 1.25e3 + static_cast<double>(seed)},
+                    {"orientation_error_deg", 0.1 / 3.0},
+                    {"max_residual_mm", std::numeric_limits<double>::denorm_min()}};
+  const std::vector<Pose> poses = CurvePoses(seed, 5);
+  const char* stages[] = {"orientation", "orientation", "orientation", "translation",
+                          "translation"};
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    report.poses.push_back({stages[i], poses[i], 0.01 * static_cast<double>(i)});
+  }
+  report.covariance_labels = {"tx_mm", "ty_mm", "rx_rad"};
+  report.covariance = {
+      4e-4, 1e-5, -2e-7, 1e-5, 3e-4, -0.0, -2e-7, -0.0, std::numeric_limits<double>::denorm_min()};
+  return report;
+}
+
+bool SameBits(double a, double b) {
+  return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+}
+
+// Figures and poses are REAL columns, which keep every double but the sign of a zero; the
+// covariance is a packed blob and must come back bit for bit.
+void ExpectSameReport(const CalibrationReport& got, const CalibrationReport& want) {
+  EXPECT_EQ(got.inputs, want.inputs);
+  ASSERT_EQ(got.figures.size(), want.figures.size());
+  for (std::size_t i = 0; i < want.figures.size(); ++i) {
+    EXPECT_EQ(got.figures[i].name, want.figures[i].name) << "figure " << i;
+    EXPECT_EQ(got.figures[i].value, want.figures[i].value) << "figure " << i;
+  }
+  ASSERT_EQ(got.poses.size(), want.poses.size());
+  for (std::size_t i = 0; i < want.poses.size(); ++i) {
+    EXPECT_EQ(got.poses[i].stage, want.poses[i].stage) << "pose " << i;
+    EXPECT_EQ(got.poses[i].T_base_wrist, want.poses[i].T_base_wrist) << "pose " << i;
+    EXPECT_EQ(got.poses[i].residual_mm, want.poses[i].residual_mm) << "pose " << i;
+  }
+  EXPECT_EQ(got.covariance_labels, want.covariance_labels);
+  ASSERT_EQ(got.covariance.size(), want.covariance.size());
+  for (std::size_t k = 0; k < want.covariance.size(); ++k) {
+    EXPECT_TRUE(SameBits(got.covariance[k], want.covariance[k]))
+        << "covariance[" << k << "]: " << got.covariance[k] << " vs " << want.covariance[k];
+  }
+}
+
+std::int64_t CountRows(Database& db, const std::string& table, const std::string& id) {
+  const std::vector<SqlValue> parameters = {SqlValue(id)};
+  const std::string column = table == "calibrations" ? "id" : "calibration_id";
+  return std::get<std::int64_t>(
+      db.Query("SELECT count(*) FROM " + table + " WHERE " + column + " = ?1", parameters)
+          .rows.at(0)
+          .at(0));
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationReportRoundTrip) {
+  Calibration laser = MakeCalibration("laser-1", CalibrationKind::kLaser, 10);
+  laser.report = MakeReport(1);
+  Calibration tool = MakeCalibration("tool-1", CalibrationKind::kTool, 20);
+  tool.report = MakeReport(2);
+  tool.report.figures.resize(1);
+  tool.report.poses.resize(2);
+  tool.report.covariance_labels = {"tz_mm"};
+  tool.report.covariance = {2.5e-3};
+
+  ExpectSameReport(calibrations_.Create(laser).report, laser.report);
+  calibrations_.Create(tool);
+  // Without a report: every part reads back empty.
+  calibrations_.Create(MakeCalibration("camera-1", CalibrationKind::kOverheadCamera, 30));
+
+  ExpectSameReport(calibrations_.Get("laser-1").report, laser.report);
+  ExpectSameReport(calibrations_.GetActive(CalibrationKind::kTool).report, tool.report);
+  const Page<Calibration> page = calibrations_.List({});
+  ASSERT_EQ(page.items.size(), 3u);
+  ExpectSameReport(page.items[0].report, laser.report);  // Each row gets its own report.
+  ExpectSameReport(page.items[1].report, tool.report);
+  ExpectSameReport(page.items[2].report, CalibrationReport{});
+
+  // Plain SQL sees the figures and poses as rows, in order.
+  const QueryResult figures = db_->Query(
+      "SELECT name FROM calibration_figures WHERE calibration_id = 'laser-1' ORDER BY position");
+  ASSERT_EQ(figures.rows.size(), 4u);
+  EXPECT_EQ(std::get<std::string>(figures.rows[1][0]), "condition_number");
+  const QueryResult worst = db_->Query(
+      "SELECT pose_index, stage FROM calibration_poses WHERE calibration_id = 'laser-1' "
+      "ORDER BY residual_mm DESC LIMIT 1");
+  ASSERT_EQ(worst.rows.size(), 1u);
+  EXPECT_EQ(std::get<std::int64_t>(worst.rows[0][0]), 4);
+  EXPECT_EQ(std::get<std::string>(worst.rows[0][1]), "translation");
+  EXPECT_EQ(std::get<std::int64_t>(db_->Query("SELECT length(covariance) FROM calibrations "
+                                              "WHERE id = 'laser-1'")
+                                       .rows.at(0)
+                                       .at(0)),
+            9 * 8);
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationReportCreateValidates) {
+  struct Case {
+    std::function<void(CalibrationReport&)> mutate;
+    std::string field;
+    std::string message;
+  };
+  const double nan = std::nan("");
+  const double inf = std::numeric_limits<double>::infinity();
+  const Case cases[] = {
+      {[](CalibrationReport& r) { r.figures[2].name = "rms_residual_mm"; },
+       "report.figures[2].name",
+       "report.figures[2].name \"rms_residual_mm\" repeats report.figures[0].name"},
+      {[](CalibrationReport& r) { r.figures[3].name = "Max residual"; }, "report.figures[3].name",
+       "report.figures[3].name \"Max residual\" is not snake_case"},
+      {[](CalibrationReport& r) { r.figures[0].name = "2nd_pass_rms_mm"; },
+       "report.figures[0].name", "is not snake_case"},
+      {[](CalibrationReport& r) { r.figures[0].name.clear(); }, "report.figures[0].name",
+       "report.figures[0].name \"\" is not snake_case"},
+      {[inf](CalibrationReport& r) { r.figures[1].value = inf; }, "report.figures[1].value",
+       "report.figures[1].value (condition_number) must be finite, got inf"},
+      {[nan](CalibrationReport& r) { r.figures[3].value = nan; }, "report.figures[3].value",
+       "report.figures[3].value (max_residual_mm) must be finite, got nan"},
+      {[](CalibrationReport& r) { r.poses[1].stage.clear(); }, "report.poses[1].stage",
+       "report.poses[1].stage must not be empty"},
+      {[](CalibrationReport& r) {
+         r.poses[0].T_base_wrist.orientation = Eigen::Quaterniond(0.5, 0.0, 0.0, 0.0);
+       },
+       "report.poses[0].T_base_wrist", "report.poses[0].T_base_wrist has a quaternion of norm 0.5"},
+      {[nan](CalibrationReport& r) { r.poses[2].T_base_wrist.position_mm.y() = nan; },
+       "report.poses[2].T_base_wrist", "report.poses[2].T_base_wrist has a non-finite component"},
+      {[](CalibrationReport& r) { r.poses[4].residual_mm = -0.25; }, "report.poses[4].residual_mm",
+       "report.poses[4].residual_mm must be finite and >= 0, got -0.25"},
+      {[nan](CalibrationReport& r) { r.poses[3].residual_mm = nan; }, "report.poses[3].residual_mm",
+       "report.poses[3].residual_mm must be finite and >= 0, got nan"},
+      {[](CalibrationReport& r) { r.covariance.pop_back(); }, "report.covariance",
+       "report.covariance has 8 values; 3 covariance_labels need 9"},
+      {[](CalibrationReport& r) { r.covariance_labels.clear(); }, "report.covariance",
+       "report.covariance has 9 values; 0 covariance_labels need 0"},
+      {[](CalibrationReport& r) { r.covariance.clear(); }, "report.covariance",
+       "report.covariance has 0 values; 3 covariance_labels need 9"},
+      {[inf](CalibrationReport& r) { r.covariance[5] = -inf; }, "report.covariance",
+       "report.covariance[5] (row ty_mm, column rx_rad) must be finite, got -inf"},
+      {[](CalibrationReport& r) { r.covariance_labels[1] = "ty,mm"; },
+       "report.covariance_labels[1]",
+       "report.covariance_labels[1] \"ty,mm\" must not contain a comma"},
+      {[](CalibrationReport& r) { r.covariance_labels[0].clear(); }, "report.covariance_labels[0]",
+       "report.covariance_labels[0] must not be empty"},
+      {[](CalibrationReport& r) { r.covariance_labels[2] = "tx_mm"; },
+       "report.covariance_labels[2]",
+       "report.covariance_labels[2] \"tx_mm\" repeats report.covariance_labels[0]"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.message);
+    Calibration calibration = MakeCalibration("laser-1", CalibrationKind::kLaser);
+    calibration.report = MakeReport(3);
+    c.mutate(calibration.report);
+    EXPECT_EQ(
+        ExpectThrows<InvalidArgumentError>([&] { calibrations_.Create(calibration); }, c.message)
+            .field(),
+        c.field);
+  }
+  // Nothing of the refused creates was stored; the unchanged report is accepted.
+  EXPECT_TRUE(calibrations_.List({}).items.empty());
+  Calibration valid = MakeCalibration("laser-1", CalibrationKind::kLaser);
+  valid.report = MakeReport(3);
+  calibrations_.Create(valid);
+}
+
+TEST(StorageCalibrationReportTest, FailingCreateStoresNothing) {
+  ScratchDir dir("calibration-report");
+  const std::string file = dir.File("cell.db");
+  auto db = Database::Open(file);
+  CalibrationRepository calibrations(*db);
+  Calibration before = MakeCalibration("laser-1", CalibrationKind::kLaser, 1);
+  before.report = MakeReport(4);
+  calibrations.Create(before);
+
+  // Validation cannot be fooled, so the failure is injected in SQL: the third pose's insert
+  // fails after the calibration row, all figures, the covariance and two poses went in.
+  db->Execute(
+      "CREATE TEMP TRIGGER fail_third_pose BEFORE INSERT ON main.calibration_poses "
+      "WHEN NEW.pose_index = 2 BEGIN SELECT RAISE(ABORT, 'injected failure'); END;");
+  Calibration failing = MakeCalibration("laser-2", CalibrationKind::kLaser, 2);
+  failing.report = MakeReport(5);
+  ExpectThrows<DatabaseError>([&] { calibrations.Create(failing); },
+                              "creating calibrations/laser-2: injected failure");
+
+  // A second connection sees what was committed: laser-1 whole, nothing of laser-2.
+  auto other = Database::Open(file);
+  for (Database* connection : {db.get(), other.get()}) {
+    for (const char* table :
+         {"calibrations", "active_calibrations", "calibration_figures", "calibration_poses"}) {
+      SCOPED_TRACE(table);
+      EXPECT_EQ(CountRows(*connection, table, "laser-2"), 0);
+      EXPECT_GE(CountRows(*connection, table, "laser-1"), 1);
+    }
+  }
+  EXPECT_EQ(CountRows(*other, "calibration_figures", "laser-1"), 4);
+  EXPECT_EQ(CountRows(*other, "calibration_poses", "laser-1"), 5);
+  EXPECT_EQ(CalibrationRepository(*other).GetActive(CalibrationKind::kLaser).id, "laser-1");
+  ExpectSameReport(CalibrationRepository(*other).Get("laser-1").report, before.report);
+
+  // The id was left free: without the fault the same Create succeeds.
+  db->Execute("DROP TRIGGER temp.fail_third_pose");
+  calibrations.Create(failing);
+  ExpectSameReport(CalibrationRepository(*other).Get("laser-2").report, failing.report);
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationDeleteRemovesItsReport) {
+  Calibration old_version = MakeCalibration("laser-1", CalibrationKind::kLaser, 1);
+  old_version.report = MakeReport(6);
+  Calibration new_version = MakeCalibration("laser-2", CalibrationKind::kLaser, 2);
+  new_version.report = MakeReport(7);
+  calibrations_.Create(old_version);
+  calibrations_.Create(new_version);
+  ASSERT_EQ(CountRows(*db_, "calibration_figures", "laser-1"), 4);
+  ASSERT_EQ(CountRows(*db_, "calibration_poses", "laser-1"), 5);
+
+  calibrations_.Delete("laser-1");
+  EXPECT_EQ(CountRows(*db_, "calibrations", "laser-1"), 0);
+  EXPECT_EQ(CountRows(*db_, "calibration_figures", "laser-1"), 0);
+  EXPECT_EQ(CountRows(*db_, "calibration_poses", "laser-1"), 0);
+  // The other version's report is untouched.
+  ExpectSameReport(calibrations_.Get("laser-2").report, new_version.report);
+}
+
+TEST_F(StorageRepositoriesTest, CalibrationReportsAreImmutable) {
+  Calibration laser = MakeCalibration("laser-1", CalibrationKind::kLaser);
+  laser.report = MakeReport(8);
+  calibrations_.Create(laser);
+  ExpectThrows<DatabaseError>(
+      [&] {
+        db_->Execute(
+            "UPDATE calibration_figures SET value = 0 WHERE calibration_id = 'laser-1' AND "
+            "name = 'rms_residual_mm'");
+      },
+      "calibration reports are immutable");
+  ExpectThrows<DatabaseError>(
+      [&] {
+        db_->Execute(
+            "UPDATE calibration_poses SET residual_mm = 0 WHERE calibration_id = 'laser-1'");
+      },
+      "calibration reports are immutable");
+  ExpectThrows<DatabaseError>(
+      [&] { db_->Execute("UPDATE calibrations SET covariance = NULL WHERE id = 'laser-1'"); },
+      "calibration versions are immutable");
+  // A report row cannot be slipped in for a calibration that does not exist.
+  ExpectThrows<DatabaseError>(
+      [&] {
+        db_->Execute(
+            "INSERT INTO calibration_figures VALUES ('laser-9', 0, 'rms_residual_mm', 0.1)");
+      },
+      "FOREIGN KEY constraint failed");
+  ExpectSameReport(calibrations_.Get("laser-1").report, laser.report);
 }
 
 // --- Edge models ------------------------------------------------------------------------------

@@ -650,8 +650,14 @@ MockCell::MockCell(const MockCellConfig& config)
   truth_sampler_ = std::make_unique<TruthSampler>(*robot_);
   scanner_stepper_ = std::make_unique<ScannerStepper>(*scanner_, scene_mutex_);
   SimRobot* robot = robot_.get();
-  scanner_->SetTriggerOutput(
-      [robot](const ScannerTrigger& trigger) { robot->LatchAt(trigger.sequence, trigger.time); });
+  trigger_truth_.resize(std::max<std::size_t>(config_.scanner.settings.buffer_capacity, 1));
+  scanner_->SetTriggerOutput([this, robot](const ScannerTrigger& trigger) {
+    robot->LatchAt(trigger.sequence, trigger.time);
+    // The physical flange at the same instant the latch captures the encoders.
+    const Eigen::Isometry3d truth = truth_sampler_->T_base_wrist_at(trigger.time);
+    std::lock_guard lock(trigger_truth_mutex_);
+    trigger_truth_[trigger.sequence % trigger_truth_.size()] = {trigger.sequence, truth};
+  });
   clock_->AddDevice(*truth_sampler_);
   clock_->AddDevice(*scanner_stepper_);
 
@@ -683,7 +689,7 @@ Eigen::Isometry3d MockCell::TrueLaserPoseAt(CellTime t) const {
 
 std::optional<Eigen::Isometry3d> MockCell::TrueToolPoseAt(CellTime t) const {
   return config_.T_world_base * truth_sampler_->T_base_wrist_at(t) *
-         config_.robot.physical_T_wrist_tool.ToIsometry();
+         robot_->Truth().physical_T_wrist_tool().ToIsometry();
 }
 
 const SimCamera& MockCell::FindCamera(std::string_view id) const {
@@ -732,7 +738,17 @@ void MockCell::SetScannerNoiseSigma(double sigma_mm) {
 }
 
 Eigen::Isometry3d MockCell::GroundTruth::T_wrist_tool() const {
-  return cell_.config_.robot.physical_T_wrist_tool.ToIsometry();
+  return cell_.robot_->Truth().physical_T_wrist_tool().ToIsometry();
+}
+
+std::optional<Eigen::Isometry3d> MockCell::GroundTruth::T_base_wrist_at_trigger(
+    std::uint64_t sequence) const {
+  std::lock_guard lock(cell_.trigger_truth_mutex_);
+  const auto& ring = cell_.trigger_truth_;
+  if (ring.empty()) return std::nullopt;
+  const TriggerTruth& slot = ring[sequence % ring.size()];
+  if (slot.sequence != sequence) return std::nullopt;
+  return slot.T_base_wrist;
 }
 Eigen::Isometry3d MockCell::GroundTruth::T_world_laser_now() const {
   return cell_.config_.T_world_base * cell_.robot_->Truth().T_base_wrist().ToIsometry() *

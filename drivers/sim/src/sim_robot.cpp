@@ -151,6 +151,7 @@ SimRobot::SimRobot(const SimRobotSettings& settings, SimClock& clock)
     : Robot(settings.id, "robot", "Staubli TX60 (simulated)"),
       settings_((settings.Validate(), settings)),
       clock_(clock),
+      physical_tool_(settings_.physical_T_wrist_tool),
       nominal_(StaubliTx60()),
       settle_time_(SettleTime(settings_, nominal_.spec())),
       settle_rng_(Rng::DeriveSeed(settings.seed, "robot.repeatability")),
@@ -956,7 +957,21 @@ Pose SimRobot::GroundTruth::T_base_tool() const {
   std::lock_guard lock(robot_.mutex_);
   return Pose::FromIsometry(
       robot_.TrueFlange(robot_.q_enc_, robot_.vibration_ + robot_.settle_offset_) *
-      robot_.settings_.physical_T_wrist_tool.ToIsometry());
+      robot_.physical_tool_.ToIsometry());
+}
+
+Pose SimRobot::GroundTruth::physical_T_wrist_tool() const {
+  std::lock_guard lock(robot_.mutex_);
+  return robot_.physical_tool_;
+}
+
+void SimRobot::CrashTool(const Pose& T_wrist_tool) {
+  if (!IsFinitePose(T_wrist_tool) || std::abs(T_wrist_tool.orientation.norm() - 1.0) > 1e-9) {
+    throw DriverError(DriverErrorReason::kInvalidArgument,
+                      "CrashTool: the tool pose must be finite with a unit quaternion");
+  }
+  std::lock_guard lock(mutex_);
+  physical_tool_ = T_wrist_tool;
 }
 
 JointVector SimRobot::GroundTruth::link_joints() const {

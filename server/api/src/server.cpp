@@ -4,6 +4,7 @@
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <spdlog/spdlog.h>
 
+#include "cellsrv/api/calibration_service.h"
 #include "cellsrv/api/cell_service.h"
 #include "cellsrv/api/health_service.h"
 #include "cellsrv/api/operations_service.h"
@@ -17,6 +18,7 @@ OperationResults ApiServer::StandardResults() {
   CellServiceImpl::RegisterResults(results);
   RobotServiceImpl::RegisterResults(results);
   SensorServiceImpl::RegisterResults(results);
+  CalibrationServiceImpl::RegisterResults(results);
   return results;
 }
 
@@ -29,10 +31,12 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   cell_service_ = std::make_unique<CellServiceImpl>(context);
   robot_service_ = std::make_unique<RobotServiceImpl>(context);
   sensor_service_ = std::make_unique<SensorServiceImpl>(context);
+  calibration_service_ = std::make_unique<CalibrationServiceImpl>(context);
   operations_service_ = std::make_unique<OperationsServiceImpl>(context);
   health_service_ = std::make_unique<HealthServiceImpl>(std::set<std::string>{
       cell::v1::CellService::service_full_name(), cell::v1::RobotService::service_full_name(),
       cell::v1::SensorService::service_full_name(),
+      cell::v1::CalibrationService::service_full_name(),
       cell::v1::OperationsService::service_full_name()});
   for (const auto& make : extra_services) extra_services_.push_back(make(context));
 
@@ -44,6 +48,7 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   builder.RegisterService(cell_service_.get());
   builder.RegisterService(robot_service_.get());
   builder.RegisterService(sensor_service_.get());
+  builder.RegisterService(calibration_service_.get());
   builder.RegisterService(operations_service_.get());
   builder.RegisterService(health_service_.get());
   for (const auto& service : extra_services_) builder.RegisterService(service.get());

@@ -7,6 +7,7 @@
 
 #include "cellsrv/api/convert_geometry.h"
 #include "cellsrv/api/convert_robot.h"
+#include "cellsrv/drivers/units.h"
 
 namespace cellsrv::api {
 
@@ -253,6 +254,66 @@ grpc::Status SimServiceImpl::InjectScannerFault(grpc::ServerContext*,
             ErrorCode::kInvalidArgument, "INVALID_ENUM",
             fmt::format("fault {} is not a ScannerFault", static_cast<int>(request->fault())),
             "fault");
+    }
+  });
+}
+
+grpc::Status SimServiceImpl::CrashTool(grpc::ServerContext*,
+                                       const cell::v1::CrashToolRequest* request,
+                                       cell::v1::CrashToolResponse* response) {
+  return Handle("SimService.CrashTool", ctx_.gate, [&] {
+    const auto& o = request->tip_offset_mm();
+    const Eigen::Vector3d offset(o.x_mm(), o.y_mm(), o.z_mm());
+    if (!offset.allFinite() || offset.norm() > 50.0) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_OFFSET",
+                  fmt::format("tip_offset_mm must be finite and at most 50 mm long, got ({}, {}, "
+                              "{})",
+                              offset.x(), offset.y(), offset.z()),
+                  "tip_offset_mm");
+    }
+    if (!(std::abs(request->bend_deg()) <= 10.0)) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_BEND",
+                  fmt::format("bend_deg must be -10 to 10, got {}", request->bend_deg()),
+                  "bend_deg");
+    }
+    auto& robot = mock_.robot();
+    const Pose before = robot.Truth().physical_T_wrist_tool();
+    const Eigen::Isometry3d bent =
+        Eigen::Translation3d(offset) *
+        Eigen::AngleAxisd(DegToRad(request->bend_deg()), Eigen::Vector3d::UnitX()) *
+        before.ToIsometry();
+    robot.CrashTool(Pose::FromIsometry(bent));
+    *response->mutable_previous_true_wrist_tool_pose() = ToProto(before);
+    *response->mutable_true_wrist_tool_pose() = ToProto(robot.Truth().physical_T_wrist_tool());
+  });
+}
+
+grpc::Status SimServiceImpl::GetScanTruth(grpc::ServerContext*,
+                                          const cell::v1::GetScanTruthRequest* request,
+                                          cell::v1::GetScanTruthResponse* response) {
+  return Handle("SimService.GetScanTruth", ctx_.gate, [&] {
+    const std::uint64_t first = request->first_sequence();
+    const std::uint64_t last = request->last_sequence();
+    if (first < 1) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_SEQUENCE",
+                  "first_sequence must be at least 1", "first_sequence");
+    }
+    if (last < first || last - first > 100000) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_SEQUENCE",
+                  fmt::format("last_sequence must be in [first_sequence, first_sequence + "
+                              "100000], got {} for first_sequence {}",
+                              last, first),
+                  "last_sequence");
+    }
+    const auto truth = mock_.Truth();
+    for (std::uint64_t s = first; s <= last; ++s) {
+      const auto wrist = truth.T_base_wrist_at_trigger(s);
+      if (!wrist) continue;
+      cell::v1::ScanTruth* t = response->add_truths();
+      t->set_sequence(s);
+      *t->mutable_true_base_wrist_pose() = ToProto(Pose::FromIsometry(*wrist));
+      *t->mutable_true_base_laser_pose() =
+          ToProto(Pose::FromIsometry(*wrist * truth.T_wrist_laser()));
     }
   });
 }

@@ -1,6 +1,8 @@
 #include "cellsrv/app/config.h"
 
+#include <cmath>
 #include <iostream>
+#include <utility>
 #include <limits>
 #include <stdexcept>
 
@@ -35,6 +37,80 @@ void Read(const toml::table& table, const std::string& path, const char* key, T&
   }
 }
 
+Eigen::Vector3d ReadVector(const toml::table& table, const std::string& path,
+                           const std::string& key, const Eigen::Vector3d& fallback) {
+  const toml::node* node = table.get(key);
+  if (node == nullptr) return fallback;
+  const toml::array* array = node->as_array();
+  Eigen::Vector3d v;
+  if (array == nullptr || array->size() != 3) {
+    throw std::runtime_error(fmt::format("{}: '{}' must be an array of 3 numbers", path, key));
+  }
+  for (int i = 0; i < 3; ++i) {
+    const auto x = (*array)[static_cast<std::size_t>(i)].value<double>();
+    if (!x || !std::isfinite(*x)) {
+      throw std::runtime_error(fmt::format("{}: '{}' must be an array of 3 finite numbers", path, key));
+    }
+    v(i) = *x;
+  }
+  return v;
+}
+
+void RequireKnown(const toml::table& table, const std::string& path,
+                  std::initializer_list<const char*> known) {
+  for (const auto& [key, value] : table) {
+    bool ok = false;
+    for (const char* k : known) ok = ok || key.str() == k;
+    if (!ok) throw std::runtime_error(fmt::format("{}: unknown key '{}'", path, key.str()));
+  }
+}
+
+// A drawing: position_mm and rpy_deg (roll, pitch, yaw about the flange's x, y, z).
+Pose ReadDrawing(const toml::table& table, const std::string& path, const Pose& fallback) {
+  RequireKnown(table, path, {"position_mm", "rpy_deg"});
+  const Eigen::Vector3d position = ReadVector(table, path, "position_mm", fallback.position_mm);
+  if (table.get("rpy_deg") == nullptr) return Pose{position, fallback.orientation};
+  const Eigen::Vector3d rpy = ReadVector(table, path, "rpy_deg", Eigen::Vector3d::Zero());
+  const Eigen::Quaterniond q = Eigen::AngleAxisd(DegToRad(rpy(2)), Eigen::Vector3d::UnitZ()) *
+                               Eigen::AngleAxisd(DegToRad(rpy(1)), Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(DegToRad(rpy(0)), Eigen::Vector3d::UnitX());
+  return Pose{position, q.normalized()};
+}
+
+void ReadCalibration(const toml::table& table, const std::string& path, CalibrationSetup& setup) {
+  RequireKnown(table, path,
+               {"ball_center_mm", "ball_diameter_mm", "tool_station_mm", "table_height_mm",
+                "tool_camera_a", "tool_camera_b", "overhead_camera", "laser_drawing",
+                "tool_drawing"});
+  setup.ball_center_mm = ReadVector(table, path, "ball_center_mm", setup.ball_center_mm);
+  setup.tool_station_mm = ReadVector(table, path, "tool_station_mm", setup.tool_station_mm);
+  for (const auto& [key, out] : {std::pair{"ball_diameter_mm", &setup.ball_diameter_mm},
+                                 std::pair{"table_height_mm", &setup.table_height_mm}}) {
+    if (const toml::node* node = table.get(key)) {
+      const auto v = node->value<double>();
+      if (!v || !std::isfinite(*v)) {
+        throw std::runtime_error(fmt::format("{}.{}: must be a finite number", path, key));
+      }
+      *out = *v;
+    }
+  }
+  if (!(setup.ball_diameter_mm >= 5.0 && setup.ball_diameter_mm <= 100.0)) {
+    throw std::runtime_error(fmt::format("{}.ball_diameter_mm: must be 5 to 100, got {}", path,
+                                         setup.ball_diameter_mm));
+  }
+  Read(table, path, "tool_camera_a", setup.tool_camera_a);
+  Read(table, path, "tool_camera_b", setup.tool_camera_b);
+  Read(table, path, "overhead_camera", setup.overhead_camera);
+  for (const auto& [key, out] : {std::pair{"laser_drawing", &setup.laser_drawing},
+                                 std::pair{"tool_drawing", &setup.tool_drawing}}) {
+    if (const toml::node* node = table.get(key)) {
+      const toml::table* sub = node->as_table();
+      if (sub == nullptr) throw std::runtime_error(fmt::format("{}.{}: must be a table", path, key));
+      *out = ReadDrawing(*sub, path + "." + key, *out);
+    }
+  }
+}
+
 void CheckRanges(const std::string& source, const ServerConfig& config) {
   if (config.lease_timeout_ms < 10 || config.lease_timeout_ms > 10000) {
     throw std::runtime_error(fmt::format("{}: 'lease_timeout_ms' must be 10 to 10000, got {}",
@@ -60,7 +136,7 @@ void LoadConfigFile(const std::string& path, ServerConfig& config) {
       "listen_address",      "data_dir",          "cell_kind",
       "log_level",           "shutdown_drain_ms", "ready_file",
       "mock_cell_config",    "lease_timeout_ms",  "allow_detached_operations",
-      "scan_pose_timeout_ms"};
+      "scan_pose_timeout_ms", "calibration"};
   for (const auto& [key, value] : table) {
     bool known = false;
     for (const char* k : kKnown) known = known || key.str() == k;
@@ -76,6 +152,13 @@ void LoadConfigFile(const std::string& path, ServerConfig& config) {
   Read(table, path, "lease_timeout_ms", config.lease_timeout_ms);
   Read(table, path, "allow_detached_operations", config.allow_detached_operations);
   Read(table, path, "scan_pose_timeout_ms", config.scan_pose_timeout_ms);
+  if (const toml::node* node = table.get("calibration")) {
+    const toml::table* calibration = node->as_table();
+    if (calibration == nullptr) {
+      throw std::runtime_error(fmt::format("{}: 'calibration' must be a table", path));
+    }
+    ReadCalibration(*calibration, path + ": calibration", config.calibration);
+  }
   CheckRanges(path, config);
 }
 

@@ -77,6 +77,7 @@ int Run(const cellsrv::app::ServerConfig& config) {
   options.lease.timeout = std::chrono::milliseconds(config.lease_timeout_ms);
   options.allow_detached_operations = config.allow_detached_operations;
   options.scans.pose_timeout = std::chrono::milliseconds(config.scan_pose_timeout_ms);
+  options.calibration = config.calibration;
   cellsrv::Cell cell(options, std::move(database), std::move(hardware));
   cellsrv::api::ApiServer server(cell, config.listen_address,
                                  {cellsrv::api::SimServiceFactory(mock)});

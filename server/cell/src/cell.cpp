@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include "cellsrv/cell/version.h"
+#include "cellsrv/storage/calibration_repository.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/errors.h"
 #include "cellsrv/storage/resources.h"
@@ -29,6 +30,9 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"backup_database", typeid(BackupResult)},
       {"move_to", typeid(MoveResult)},
       {"scan", typeid(ScanResult)},
+      {"calibrate_laser", typeid(LaserCalibrationResult)},
+      {"calibrate_tool", typeid(ToolCalibrationResult)},
+      {"verify_calibration", typeid(VerifyCalibrationResult)},
   };
   return kinds;
 }
@@ -51,6 +55,15 @@ Cell::Cell(const Options& options, std::unique_ptr<storage::Database> database,
       lease_(hardware_->clock(), options.lease,
              [this](const std::string& lease_id, LeaseEnd& end) { OnLeaseEnd(lease_id, end); }) {
   hardware_->Start();
+  // The active tool calibration is the controller's tool, across restarts too.
+  try {
+    const storage::Calibration tool =
+        storage::CalibrationRepository(*database_).GetActive(storage::CalibrationKind::kTool);
+    hardware_->robot().SetTool(*tool.T_wrist_x);
+    spdlog::info("tool: calibrations/{} (active)", tool.id);
+  } catch (const storage::NotFoundError&) {
+    // No tool calibration yet: the controller keeps its own tool.
+  }
   paired_scans_ = std::make_unique<PairedScans>(hardware_->scanner(), hardware_->robot(),
                                                 hardware_->clock(), options.scans);
   paired_scans_->Start();

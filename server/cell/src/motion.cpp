@@ -8,8 +8,12 @@
 #include <spdlog/spdlog.h>
 
 #include "cellsrv/cell/cell.h"
+#include "cell_internal.h"
 
 namespace cellsrv {
+
+using internal::CheckLinearSpeed;
+using internal::CheckNotJogging;
 
 namespace {
 
@@ -19,20 +23,6 @@ constexpr auto kPollPeriod = std::chrono::milliseconds(4);
 bool AtRest(const RobotState& s) {
   return s.mode != RobotMode::kMoving && s.mode != RobotMode::kJogging &&
          s.mode != RobotMode::kStopping;
-}
-
-void CheckNotJogging(const RobotState& state) {
-  if (state.mode == RobotMode::kJogging) {
-    throw Error(ErrorCode::kAborted, "ROBOT_BUSY", "the robot is jogging; stop it first");
-  }
-}
-
-double CheckLinearSpeed(double speed_mm_per_s, const char* field) {
-  if (!(speed_mm_per_s > 0.0 && speed_mm_per_s <= 250.0)) {
-    throw Error(ErrorCode::kInvalidArgument, "INVALID_SPEED",
-                fmt::format("{} must be in (0, 250], got {}", field, speed_mm_per_s), field);
-  }
-  return speed_mm_per_s;
 }
 
 }  // namespace
@@ -237,10 +227,10 @@ OperationSnapshot Cell::StartScan(const ScanRequest& request, const CommandConte
           context.ReportProgress("pairing the last profiles", 95.0);
           // PairedScans gives every profile up after the pose timeout, so by twice that (cell
           // time) the last one has come through, paired or not.
-          const CellTime pairing_deadline = hardware_->clock().now() + 2 * pose_timeout;
+          const internal::PairingDeadline pairing_deadline(hardware_->clock().now(), pose_timeout);
           while (result.last_sequence < last_sequence) {
             context.ThrowIfCancelled("the scan");
-            if (context.shutting_down() || hardware_->clock().now() > pairing_deadline) {
+            if (context.shutting_down() || pairing_deadline.Passed(hardware_->clock().now())) {
               throw Error(ErrorCode::kDeadlineExceeded, "SCAN_INCOMPLETE",
                           fmt::format("the scan's last profiles ({} to {}) did not come through "
                                       "the pairing in time",

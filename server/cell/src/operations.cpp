@@ -59,6 +59,11 @@ class OperationManager::Context final : public OperationContext {
     return entry_->state.cancel_requested;
   }
 
+  std::string operation_id() const override {
+    std::lock_guard lock(manager_.mutex_);
+    return entry_->state.id;
+  }
+
   bool shutting_down() const override {
     std::lock_guard lock(manager_.mutex_);
     return manager_.shutting_down_;

@@ -1,11 +1,12 @@
 #pragma once
 
-// Calibrations: immutable versions, exactly one active per kind.
+// Calibrations: immutable versions, exactly one active per kind, each with its quality report.
 
 #include <cstdint>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "cellsrv/drivers/pose.h"
 #include "cellsrv/storage/database.h"
@@ -33,6 +34,42 @@ struct FitQuality {
   bool converged = false;
 };
 
+/// One named quality figure; the name is snake_case and ends in its unit where it has one
+/// (`rms_residual_mm`, `condition_number`, `orientation_error_deg`).
+struct CalibrationFigure {
+  std::string name;    ///< [a-z][a-z0-9_]*, unique within a report.
+  double value = 0.0;  ///< Finite.
+};
+
+/// One robot pose the calibration used.
+struct CalibrationPose {
+  /// Which stage used it ("orientation", "translation", "servo", ...); non-empty.
+  std::string stage;
+  Pose T_base_wrist;         ///< The flange pose (nominal, as the controller reported it).
+  double residual_mm = 0.0;  ///< Its residual in the final fit [mm], finite, >= 0.
+};
+
+/// How good a calibration is and what it was computed from, beyond the summary in FitQuality:
+/// enough to judge or redo it later without the operation's log. Every part may be empty;
+/// calibrations stored before schema version 3 read back with an empty report. Values read back
+/// exactly, except that a -0.0 in a figure or pose reads back as 0.0 (SQLite REAL columns).
+struct CalibrationReport {
+  /// What it was computed from, in words (e.g. "ball at (350, -250, 60) mm from the
+  /// configuration; 5 sweeps ...").
+  std::string inputs;
+  /// In order; names unique, [a-z][a-z0-9_]*, values finite. Residuals, the condition numbers of
+  /// the least-squares systems and whatever else the procedure measures go here.
+  std::vector<CalibrationFigure> figures;
+  /// In order (the order the procedure used them).
+  std::vector<CalibrationPose> poses;
+  /// Names of the covariance's rows/columns, with units ("tx_mm", "rx_rad"): non-empty, unique
+  /// and without commas (they are stored comma-separated).
+  std::vector<std::string> covariance_labels;
+  /// The covariance of the fitted parameters: covariance_labels.size()^2 values, row-major,
+  /// finite; empty when the labels are empty.
+  std::vector<double> covariance;
+};
+
 /// One calibration version.
 struct Calibration {
   std::string id;  ///< Resource id, [a-z][a-z0-9-]{0,62}.
@@ -47,6 +84,8 @@ struct Calibration {
   FitQuality quality;
   /// What made it, normally the operation name ("operations/calibrate-laser-3"). Required.
   std::string produced_by;
+  /// Its quality report, stored and kept immutable with it and deleted with it.
+  CalibrationReport report;
   /// [us since the Unix epoch, UTC] 0 on Create means "now".
   std::int64_t create_time_us = 0;
   /// Output only: whether this is the active calibration of its kind. Ignored by Create.
@@ -68,9 +107,12 @@ class CalibrationRepository {
   /// "calibrations/{id}".
   static std::string ResourceName(std::string_view id);
 
-  /// Stores a new version and returns it as stored (create_time_us and active filled in).
+  /// Stores a new version with its report, all in one transaction (nothing is stored if any part
+  /// fails), and returns it as stored (create_time_us and active filled in).
   /// @throws InvalidArgumentError for a bad id, a missing or non-unit/non-finite T_wrist_x, a
-  ///   kind/payload mismatch, negative or non-finite quality figures or an empty produced_by.
+  ///   kind/payload mismatch, negative or non-finite quality figures, an empty produced_by, or a
+  ///   report breaking the rules of CalibrationReport; field() names the element, e.g.
+  ///   "report.figures[3].name", "report.poses[0].T_base_wrist" or "report.covariance".
   /// @throws AlreadyExistsError if the id is taken.
   Calibration Create(const Calibration& calibration, Activation activation = Activation::kActivate);
 
@@ -89,7 +131,7 @@ class CalibrationRepository {
   Page<Calibration> List(const PageRequest& request,
                          std::optional<CalibrationKind> kind = std::nullopt);
 
-  /// Deletes a version nothing refers to.
+  /// Deletes a version nothing refers to, with its report.
   /// @throws NotFoundError if there is no such calibration.
   /// @throws FailedPreconditionError if it is active, or a reference part, path or run used it
   ///   (they must stay traceable).

@@ -22,6 +22,7 @@ namespace cellsrv::api {
 class CellServiceImpl;
 class RobotServiceImpl;
 class SensorServiceImpl;
+class CalibrationServiceImpl;
 class OperationsServiceImpl;
 class HealthServiceImpl;
 
@@ -63,6 +64,7 @@ class ApiServer {
   std::unique_ptr<CellServiceImpl> cell_service_;
   std::unique_ptr<RobotServiceImpl> robot_service_;
   std::unique_ptr<SensorServiceImpl> sensor_service_;
+  std::unique_ptr<CalibrationServiceImpl> calibration_service_;
   std::unique_ptr<OperationsServiceImpl> operations_service_;
   std::unique_ptr<HealthServiceImpl> health_service_;
   std::vector<std::unique_ptr<grpc::Service>> extra_services_;

@@ -42,6 +42,11 @@ class SimServiceImpl final : public cell::v1::SimService::Service {
   grpc::Status InjectScannerFault(grpc::ServerContext* context,
                                   const cell::v1::InjectScannerFaultRequest* request,
                                   cell::v1::InjectScannerFaultResponse* response) override;
+  grpc::Status CrashTool(grpc::ServerContext* context, const cell::v1::CrashToolRequest* request,
+                         cell::v1::CrashToolResponse* response) override;
+  grpc::Status GetScanTruth(grpc::ServerContext* context,
+                            const cell::v1::GetScanTruthRequest* request,
+                            cell::v1::GetScanTruthResponse* response) override;
 
  private:
   sim::MockCell& mock_;

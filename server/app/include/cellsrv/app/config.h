@@ -5,6 +5,8 @@
 #include <string>
 #include <vector>
 
+#include "cellsrv/cell/calibration.h"
+
 namespace cellsrv::app {
 
 struct ServerConfig {
@@ -22,6 +24,9 @@ struct ServerConfig {
   bool allow_detached_operations = false;
   /// How long a profile waits for its latched pose (cell time), 100 to 60000.
   int scan_pose_timeout_ms = 5000;
+  /// Table [calibration]: where the calibration artefacts are (base frame, mm) and the mounting
+  /// drawings the calibrations start from (deploy/cell-server.toml lists every key).
+  CalibrationSetup calibration;
 };
 
 /// Parses argv. Returns false with `exit_code` set when the process should exit at once

@@ -22,6 +22,7 @@
 #include <variant>
 #include <vector>
 
+#include "cellsrv/cell/calibration.h"
 #include "cellsrv/cell/hardware.h"
 #include "cellsrv/cell/lease.h"
 #include "cellsrv/cell/operations.h"
@@ -34,6 +35,8 @@ namespace cellsrv {
 namespace storage {
 class Database;
 }
+
+class ToolServo;
 
 enum class CellKind { kMock, kHardware };
 
@@ -138,6 +141,8 @@ class Cell {
     /// run and polls).
     bool allow_detached_operations = false;
     PairedScansSettings scans;
+    /// The calibration artefacts and drawings (configuration [calibration]).
+    CalibrationSetup calibration;
   };
 
   /// Starts the hardware (drivers ACTIVE, clock running) and the paired scans. Throws
@@ -223,6 +228,29 @@ class Cell {
   /// Validates and starts a scan operation (holds the robot and the scanner).
   OperationSnapshot StartScan(const ScanRequest& request, const CommandContext& command);
 
+  // --- Calibration (server/cell/src/calibration*.cpp, docs/calibration.md). Each Start*
+  // validates the request (kInvalidArgument naming the field) and the devices (holders, the
+  // lease) before anything moves, and the calibration id (kAlreadyExists when taken). The
+  // operation ends FAILED_PRECONDITION with the figure and its limit when a quality gate fails,
+  // and stores nothing then or when cancelled. ---
+
+  /// Ball matching (holds the robot and the scanner); result LaserCalibrationResult.
+  OperationSnapshot StartCalibrateLaser(const LaserCalibrationRequest& request,
+                                        const CommandContext& command);
+  /// Visual servoing with the two tool cameras (holds the robot and both cameras); result
+  /// ToolCalibrationResult. When the new calibration is made active the controller's tool is set
+  /// to it.
+  OperationSnapshot StartCalibrateTool(const ToolCalibrationRequest& request,
+                                       const CommandContext& command);
+  /// The re-check of a laser or tool calibration; result VerifyCalibrationResult. Stores
+  /// nothing.
+  OperationSnapshot StartVerifyCalibration(const VerifyCalibrationRequest& request,
+                                           const CommandContext& command);
+  /// Makes `id` the active calibration of its kind. A tool calibration also becomes the
+  /// controller's tool, so it needs the lease and a robot no operation holds.
+  storage::Calibration ActivateCalibration(const std::string& id, const CommandContext& command);
+  const CalibrationSetup& calibration_setup() const { return options_.calibration; }
+
   /// Starts an online copy of the database into data_dir/backups/<backup_id>.sqlite3. An empty
   /// id becomes "cell-YYYYMMDD-HHMMSS". Throws kInvalidArgument (field `backup_id`) for a bad id
   /// and kAlreadyExists when that file exists.
@@ -240,6 +268,36 @@ class Cell {
                     const std::string& device) const;
   // The detach flag, if the configuration allows it (kFailedPrecondition otherwise).
   bool Detach(const CommandContext& command) const;
+  // --- Helpers of the procedures' bodies (they hold the devices they use). ---
+  // Moves the flange to `T_base_wrist` (with the controller's current tool), waits for the end.
+  void MoveWristTo(OperationContext& context, const Eigen::Isometry3d& T_base_wrist, bool linear,
+                   double speed, const std::string& what);
+  // Lifts the flange by `clearance_mm` along +Z of the base, moves over the target and descends
+  // onto it (so that the tool never sweeps through what it works on).
+  void ApproachWrist(OperationContext& context, const Eigen::Isometry3d& T_base_wrist,
+                     double clearance_mm);
+  // Waits `duration` of cell time, polled in wall time; throws when cancelled.
+  void WaitCellTime(OperationContext& context, CellDuration duration, const std::string& what);
+  // One laser sweep: approach `start`, settle, then a linear move to `end` with the scanner
+  // free-running at `rate_hz`; every paired profile with its latched flange pose.
+  LaserSweepRecord SweepLaser(OperationContext& context, const Eigen::Isometry3d& start,
+                              const Eigen::Isometry3d& end, double speed_mm_per_s,
+                              double rate_hz, const std::string& stage);
+  // The calibration id a procedure will store: `requested` checked (kInvalidArgument naming
+  // `calibration_id`, kAlreadyExists), or a new "{prefix}-YYYYMMDD-HHMMSS[-N]".
+  std::string NewCalibrationId(const std::string& prefix, const std::string& requested);
+  // Stores a procedure's calibration (active unless keep_current) and, for an active tool
+  // calibration, sets the controller's tool.
+  storage::Calibration StoreCalibration(const storage::Calibration& calibration,
+                                        bool keep_current);
+  // The tool calibration's camera servo on the held robot and tool cameras.
+  ToolServo MakeToolServo(OperationContext& context);
+  VerifyCalibrationResult VerifyLaser(OperationContext& context,
+                                      const storage::Calibration& calibration,
+                                      double tolerance_mm);
+  VerifyCalibrationResult VerifyTool(OperationContext& context,
+                                     const storage::Calibration& calibration, double tolerance_mm);
+
   // Waits until the robot ends motion `motion_id`; stops it when the operation is cancelled.
   RobotState WaitForMotion(OperationContext& context, std::uint64_t motion_id,
                            const std::function<double(const RobotState&)>& progress,

@@ -76,6 +76,8 @@ class OperationContext {
   virtual void ReportProgress(const std::string& stage, double percent) = 0;
   /// True once a client asked to cancel; bodies check it between steps.
   virtual bool cancel_requested() const = 0;
+  /// The operation's id (its name is "operations/{id}"): what its records are produced by.
+  virtual std::string operation_id() const = 0;
   /// True once the server is shutting down (cancellation is requested then too). A body that
   /// waits for the hardware bounds its wait: a paused simulated clock may never bring it.
   virtual bool shutting_down() const = 0;

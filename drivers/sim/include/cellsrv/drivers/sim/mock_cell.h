@@ -41,6 +41,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <shared_mutex>
 #include <string>
@@ -226,6 +227,11 @@ class MockCell {
     /// The physically mounted tool: the drawing bent at its root and offset by the seeded
     /// error (TrueToolMounting; the cone's apex is its origin).
     Eigen::Isometry3d T_wrist_tool() const;
+    /// The arm's physical flange at the instant the scanner's trigger `sequence` latched the
+    /// encoders (what the latched pose of that profile would be with the true kinematics and no
+    /// servo lag or vibration left out); nullopt once more than the scanner's buffer capacity of
+    /// triggers came after it, or for a sequence not fired yet.
+    std::optional<Eigen::Isometry3d> T_base_wrist_at_trigger(std::uint64_t sequence) const;
     /// The true laser pose now (the arm's physical flange now, no interpolation).
     Eigen::Isometry3d T_world_laser_now() const;
     /// The true tool pose now.
@@ -281,6 +287,13 @@ class MockCell {
   std::unique_ptr<SimProfileScanner> scanner_;
   std::unique_ptr<ScannerStepper> scanner_stepper_;
   std::vector<std::unique_ptr<SimCamera>> cameras_;
+  // The physical flange at each recent trigger, by sequence modulo the size.
+  struct TriggerTruth {
+    std::uint64_t sequence = 0;
+    Eigen::Isometry3d T_base_wrist = Eigen::Isometry3d::Identity();
+  };
+  mutable std::mutex trigger_truth_mutex_;
+  std::vector<TriggerTruth> trigger_truth_;
 };
 
 }  // namespace cellsrv::sim

@@ -229,6 +229,10 @@ class SimRobot final : public Robot, public SimDevice {
   void PressEmergencyStop();
   /// Releases the e-stop button; the driver stays in FAULT until Reset().
   void ReleaseEmergencyStop();
+  /// A tool crash: the physically mounted tool becomes `T_wrist_tool` (finite, unit quaternion;
+  /// kInvalidArgument otherwise). The controller's tool (SetTool) is unchanged: the server must
+  /// notice by re-checking its calibration.
+  void CrashTool(const Pose& T_wrist_tool);
 
   /// Ground truth of the physical arm. Never used by the server's algorithms.
   class GroundTruth {
@@ -244,7 +248,8 @@ class SimRobot final : public Robot, public SimDevice {
     /// compliance only; no vibration, no settle offset).
     Pose TrueForwardKinematics(const JointVector& q) const;
     const DhTable& true_dh() const { return robot_.true_dh_; }
-    const Pose& physical_T_wrist_tool() const { return robot_.settings_.physical_T_wrist_tool; }
+    /// The physically mounted tool: settings.physical_T_wrist_tool until CrashTool() bends it.
+    Pose physical_T_wrist_tool() const;
 
    private:
     friend class SimRobot;
@@ -297,6 +302,8 @@ class SimRobot final : public Robot, public SimDevice {
 
   const SimRobotSettings settings_;
   SimClock& clock_;
+  // The physically mounted tool (guarded by mutex_): the settings' until CrashTool.
+  Pose physical_tool_;
   const ArmKinematics nominal_;
   const CellDuration settle_time_;
   DhTable true_dh_;

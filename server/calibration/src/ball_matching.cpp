@@ -1,0 +1,327 @@
+#include "cellsrv/calibration/ball_matching.h"
+
+#include <algorithm>
+#include <limits>
+#include <cmath>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+
+#include <Eigen/SVD>
+
+namespace cellsrv::calibration {
+namespace {
+
+Eigen::Matrix3d Skew(const Eigen::Vector3d& v) {
+  Eigen::Matrix3d m;
+  m << 0.0, -v.z(), v.y(), v.z(), 0.0, -v.x(), -v.y(), v.x(), 0.0;
+  return m;
+}
+
+double AngleBetween(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  return Eigen::AngleAxisd(a.transpose() * b).angle();
+}
+
+double ConditionNumber(const Eigen::JacobiSVD<Eigen::MatrixXd>& svd) {
+  const auto& s = svd.singularValues();
+  if (s.size() == 0 || s(s.size() - 1) <= 0.0) return std::numeric_limits<double>::infinity();
+  return s(0) / s(s.size() - 1);
+}
+
+void Check(bool ok, const std::string& what) {
+  if (!ok) throw std::invalid_argument("BallMatchingSettings: " + what);
+}
+
+void Validate(const BallMatchingSettings& s) {
+  Check(std::isfinite(s.ball_diameter_mm) && s.ball_diameter_mm > 0.0,
+        "ball_diameter_mm must be positive, got " + std::to_string(s.ball_diameter_mm));
+  Check(s.min_orientation_sweeps >= 3, "min_orientation_sweeps must be at least 3, got " +
+                                           std::to_string(s.min_orientation_sweeps));
+  Check(s.min_translation_orientations >= 3,
+        "min_translation_orientations must be at least 3, got " +
+            std::to_string(s.min_translation_orientations));
+  Check(s.min_points_per_sweep >= 10,
+        "min_points_per_sweep must be at least 10, got " + std::to_string(s.min_points_per_sweep));
+  Check(s.max_orientation_iterations >= 1, "max_orientation_iterations must be at least 1");
+  Check(s.orientation_tolerance_rad > 0.0, "orientation_tolerance_rad must be positive");
+  Check(s.max_sweep_rms_mm > 0.0 && s.max_centre_residual_mm > 0.0 &&
+            s.max_condition_number > 1.0,
+        "the gates must be positive (and the condition limit above 1)");
+}
+
+// The flange pose at which the plane of `T_wrist_laser` passes through `centre`, interpolated
+// between the two profiles on either side; nullopt when the sweep does not cross it.
+std::optional<Eigen::Isometry3d> CrossingPose(const BallSweep& sweep,
+                                              const Eigen::Isometry3d& T_wrist_laser,
+                                              const Eigen::Vector3d& centre) {
+  std::optional<double> previous;
+  for (std::size_t i = 0; i < sweep.profiles.size(); ++i) {
+    const Eigen::Isometry3d T_base_laser = sweep.profiles[i].T_base_wrist * T_wrist_laser;
+    const double d = T_base_laser.rotation().col(0).dot(centre - T_base_laser.translation());
+    if (previous && ((*previous <= 0.0) != (d <= 0.0))) {
+      const double f = *previous / (*previous - d);
+      const Eigen::Isometry3d& a = sweep.profiles[i - 1].T_base_wrist;
+      const Eigen::Isometry3d& b = sweep.profiles[i].T_base_wrist;
+      Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+      T.linear() = Eigen::Quaterniond(a.rotation())
+                       .slerp(f, Eigen::Quaterniond(b.rotation()))
+                       .toRotationMatrix();
+      T.translation() = a.translation() + f * (b.translation() - a.translation());
+      return T;
+    }
+    previous = d;
+  }
+  return std::nullopt;
+}
+
+// Fits every sweep still in use with the mounting `X`; marks the ones that fail.
+void FitSweeps(const std::vector<BallSweep>& sweeps, const std::vector<std::size_t>& indices,
+               const Eigen::Isometry3d& X, const BallMatchingSettings& settings,
+               bool find_crossing, std::vector<SweepFit>& fits) {
+  for (const std::size_t i : indices) {
+    SweepFit& fit = fits[i];
+    if (!fit.used) continue;
+    fit.sphere = MeasureBallCentre(sweeps[i], X, settings);
+    if (!fit.sphere.ok()) {
+      fit.used = false;
+      fit.rejected_reason = "sphere fit failed: " + fit.sphere.failure_message;
+      continue;
+    }
+    if (fit.sphere.rms_residual_mm > settings.max_sweep_rms_mm) {
+      fit.used = false;
+      std::ostringstream m;
+      m << "sphere-fit RMS " << fit.sphere.rms_residual_mm << " mm above the limit "
+        << settings.max_sweep_rms_mm << " mm";
+      fit.rejected_reason = m.str();
+      continue;
+    }
+    if (!find_crossing) {
+      // A sweep keeps its flange orientation; the middle profile's stands for it.
+      const auto& profiles = sweeps[i].profiles;
+      fit.T_base_wrist_at_centre = profiles[profiles.size() / 2].T_base_wrist;
+      continue;
+    }
+    const auto crossing = CrossingPose(sweeps[i], X, fit.sphere.centre_mm);
+    if (!crossing) {
+      fit.used = false;
+      fit.rejected_reason = "the laser plane never crossed the ball centre";
+      continue;
+    }
+    fit.T_base_wrist_at_centre = *crossing;
+  }
+}
+
+BallMatchingResult Fail(BallMatchingResult result, std::string reason, std::string message,
+                        double figure, double limit) {
+  result.ok = false;
+  result.failure_reason = std::move(reason);
+  result.failure_message = std::move(message);
+  result.failure_figure = figure;
+  result.failure_limit = limit;
+  return result;
+}
+
+std::vector<std::size_t> Used(const std::vector<SweepFit>& fits,
+                              const std::vector<std::size_t>& indices) {
+  std::vector<std::size_t> out;
+  for (const std::size_t i : indices) {
+    if (fits[i].used) out.push_back(i);
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<Eigen::Vector3d> AssembleSweep(const BallSweep& sweep,
+                                           const Eigen::Isometry3d& T_wrist_laser) {
+  std::size_t n = 0;
+  for (const SweepProfile& p : sweep.profiles) n += p.points_yz_mm.size();
+  std::vector<Eigen::Vector3d> points;
+  points.reserve(n);
+  for (const SweepProfile& p : sweep.profiles) {
+    const Eigen::Isometry3d T_base_laser = p.T_base_wrist * T_wrist_laser;
+    const Eigen::Matrix3d R = T_base_laser.rotation();
+    const Eigen::Vector3d o = T_base_laser.translation();
+    for (const Eigen::Vector2d& yz : p.points_yz_mm) {
+      points.push_back(o + R.col(1) * yz.x() + R.col(2) * yz.y());
+    }
+  }
+  return points;
+}
+
+SphereFitResult MeasureBallCentre(const BallSweep& sweep, const Eigen::Isometry3d& T_wrist_laser,
+                                  const BallMatchingSettings& settings) {
+  SphereFitSettings sphere = settings.sphere;
+  sphere.known_radius_mm = 0.5 * settings.ball_diameter_mm;
+  return FitSphere(AssembleSweep(sweep, T_wrist_laser), sphere);
+}
+
+BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
+                                     const Eigen::Isometry3d& initial_T_wrist_laser,
+                                     const BallMatchingSettings& settings) {
+  Validate(settings);
+  BallMatchingResult result;
+  result.sweeps.resize(sweeps.size());
+  std::vector<std::size_t> orientation;
+  std::vector<std::size_t> all;
+  for (std::size_t i = 0; i < sweeps.size(); ++i) {
+    SweepFit& fit = result.sweeps[i];
+    for (const SweepProfile& p : sweeps[i].profiles) {
+      fit.points += static_cast<std::int64_t>(p.points_yz_mm.size());
+    }
+    fit.used = fit.points >= settings.min_points_per_sweep;
+    if (!fit.used) {
+      fit.rejected_reason = "only " + std::to_string(fit.points) + " valid points, fewer than " +
+                            std::to_string(settings.min_points_per_sweep);
+    }
+    all.push_back(i);
+    if (sweeps[i].orientation_stage) orientation.push_back(i);
+  }
+  // The orientation stage needs one flange orientation for all its sweeps.
+  std::optional<Eigen::Matrix3d> R_reference;
+  for (const std::size_t i : orientation) {
+    SweepFit& fit = result.sweeps[i];
+    if (!fit.used) continue;
+    const Eigen::Matrix3d R = sweeps[i].profiles.front().T_base_wrist.rotation();
+    if (!R_reference) R_reference = R;
+    double worst = 0.0;
+    for (const SweepProfile& p : sweeps[i].profiles) {
+      worst = std::max(worst, AngleBetween(*R_reference, p.T_base_wrist.rotation()));
+    }
+    if (worst > settings.same_orientation_tolerance_rad) {
+      fit.used = false;
+      fit.rejected_reason = "its flange orientation differs from the reference orientation's";
+    }
+  }
+
+  // 1. The orientation, iterated.
+  Eigen::Isometry3d X = initial_T_wrist_laser;
+  Eigen::Matrix3d rotation_covariance = Eigen::Matrix3d::Zero();
+  for (int iteration = 1; iteration <= settings.max_orientation_iterations; ++iteration) {
+    FitSweeps(sweeps, orientation, X, settings, true, result.sweeps);
+    const std::vector<std::size_t> used = Used(result.sweeps, orientation);
+    const int k = static_cast<int>(used.size());
+    if (k < settings.min_orientation_sweeps) {
+      return Fail(std::move(result), "TOO_FEW_VALID_SWEEPS",
+                  "only " + std::to_string(k) +
+                      " valid sweeps at the reference orientation, fewer than " +
+                      std::to_string(settings.min_orientation_sweeps),
+                  k, settings.min_orientation_sweeps);
+    }
+    const Eigen::Matrix3d Rt = R_reference->transpose();
+    Eigen::Vector3d q_mean = Eigen::Vector3d::Zero();
+    Eigen::Vector3d w_mean = Eigen::Vector3d::Zero();
+    for (const std::size_t i : used) {
+      q_mean += Rt * result.sweeps[i].sphere.centre_mm;
+      w_mean += Rt * result.sweeps[i].T_base_wrist_at_centre.translation();
+    }
+    q_mean /= k;
+    w_mean /= k;
+    Eigen::MatrixXd B(3 * k, 3);
+    Eigen::VectorXd rhs(3 * k);
+    for (int j = 0; j < k; ++j) {
+      const SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
+      B.block<3, 3>(3 * j, 0) = Skew(Rt * fit.T_base_wrist_at_centre.translation() - w_mean);
+      rhs.segment<3>(3 * j) = Rt * fit.sphere.centre_mm - q_mean;
+    }
+    const Eigen::JacobiSVD<Eigen::MatrixXd> svd(B, Eigen::ComputeThinU | Eigen::ComputeThinV);
+    result.orientation_condition_number = ConditionNumber(svd);
+    if (!(result.orientation_condition_number <= settings.max_condition_number)) {
+      return Fail(std::move(result), "ILL_CONDITIONED",
+                  "the reference-orientation sweeps do not span the field of view: the "
+                  "orientation system's condition number is above its limit",
+                  result.orientation_condition_number, settings.max_condition_number);
+    }
+    const Eigen::Vector3d e = svd.solve(rhs);
+    // The sweeps' residual spread gives the correction's uncertainty (3 of the 3k equations
+    // go to the mean, 3 to the correction).
+    const double dof = std::max(1, 3 * k - 6);
+    const double sigma2 = (B * e - rhs).squaredNorm() / dof;
+    rotation_covariance = sigma2 * (B.transpose() * B).inverse();
+    // The error rotation M = exp([e]x) maps the true orientation to the estimate.
+    const double angle = e.norm();
+    if (angle > 0.0) {
+      X.linear() = Eigen::AngleAxisd(-angle, e / angle).toRotationMatrix() * X.linear();
+    }
+    result.orientation_iterations = iteration;
+    result.orientation_last_step_rad = e.norm();
+    if (e.norm() < settings.orientation_tolerance_rad) {
+      result.orientation_converged = true;
+      break;
+    }
+  }
+  if (!result.orientation_converged) {
+    return Fail(std::move(result), "ORIENTATION_NOT_CONVERGED",
+                "the plane's orientation did not converge: its last correction [rad] is above "
+                "the tolerance",
+                result.orientation_last_step_rad, settings.orientation_tolerance_rad);
+  }
+
+  // 2. The translation: centres with t = 0 are c - R_base_wrist * t.
+  X.translation().setZero();
+  FitSweeps(sweeps, all, X, settings, false, result.sweeps);
+  const std::vector<std::size_t> used = Used(result.sweeps, all);
+  std::vector<Eigen::Matrix3d> distinct;
+  for (const std::size_t i : used) {
+    const Eigen::Matrix3d R = result.sweeps[i].T_base_wrist_at_centre.rotation();
+    const bool seen = std::any_of(distinct.begin(), distinct.end(), [&](const auto& D) {
+      return AngleBetween(D, R) <= settings.distinct_orientation_rad;
+    });
+    if (!seen) distinct.push_back(R);
+  }
+  result.distinct_orientations = static_cast<int>(distinct.size());
+  if (result.distinct_orientations < settings.min_translation_orientations) {
+    return Fail(std::move(result), "TOO_FEW_ORIENTATIONS",
+                "only " + std::to_string(result.distinct_orientations) +
+                    " distinct flange orientations among the valid sweeps, fewer than " +
+                    std::to_string(settings.min_translation_orientations),
+                result.distinct_orientations, settings.min_translation_orientations);
+  }
+  const int n = static_cast<int>(used.size());
+  Eigen::MatrixXd A(3 * n, 6);
+  Eigen::VectorXd b(3 * n);
+  for (int j = 0; j < n; ++j) {
+    const SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
+    A.block<3, 3>(3 * j, 0) = Eigen::Matrix3d::Identity();
+    A.block<3, 3>(3 * j, 3) = -fit.T_base_wrist_at_centre.rotation();
+    b.segment<3>(3 * j) = fit.sphere.centre_mm;
+  }
+  const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeThinU | Eigen::ComputeThinV);
+  result.translation_condition_number = ConditionNumber(svd);
+  if (!(result.translation_condition_number <= settings.max_condition_number)) {
+    return Fail(std::move(result), "ILL_CONDITIONED",
+                "the sweeps' flange orientations do not determine the translation: the "
+                "translation system's condition number is above its limit",
+                result.translation_condition_number, settings.max_condition_number);
+  }
+  const Eigen::VectorXd x = svd.solve(b);
+  result.ball_centre_base_mm = x.head<3>();
+  X.translation() = x.tail<3>();
+  result.T_wrist_laser = X;
+
+  const Eigen::VectorXd r = A * x - b;
+  double sphere_sq = 0.0;
+  for (int j = 0; j < n; ++j) {
+    SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
+    fit.centre_residual_mm = r.segment<3>(3 * j).norm();
+    result.max_centre_residual_mm = std::max(result.max_centre_residual_mm, fit.centre_residual_mm);
+    sphere_sq += fit.sphere.rms_residual_mm * fit.sphere.rms_residual_mm;
+    result.inliers += fit.sphere.inliers;
+  }
+  result.rms_centre_residual_mm = std::sqrt(r.squaredNorm() / n);
+  result.rms_sphere_residual_mm = std::sqrt(sphere_sq / n);
+  const double sigma2 = r.squaredNorm() / std::max(1, 3 * n - 6);
+  const Eigen::Matrix<double, 6, 6> translation_covariance = sigma2 * (A.transpose() * A).inverse();
+  result.covariance.setZero();
+  result.covariance.block<3, 3>(0, 0) = translation_covariance.block<3, 3>(3, 3);
+  result.covariance.block<3, 3>(3, 3) = rotation_covariance;
+  if (result.max_centre_residual_mm > settings.max_centre_residual_mm) {
+    return Fail(std::move(result), "RESIDUAL_TOO_LARGE",
+                "a sweep's ball centre is off the solved mounting by more than the limit [mm]",
+                result.max_centre_residual_mm, settings.max_centre_residual_mm);
+  }
+  result.ok = true;
+  return result;
+}
+
+}  // namespace cellsrv::calibration

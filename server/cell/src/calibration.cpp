@@ -1,0 +1,288 @@
+// What the calibration procedures share: their motions and sweeps, the ids and the storing of
+// their results, activation, and the re-check (docs/calibration.md).
+
+#include <cmath>
+#include <thread>
+
+#include <fmt/chrono.h>
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "cellsrv/cell/cell.h"
+#include "cellsrv/storage/database.h"
+#include "cellsrv/storage/errors.h"
+#include "cell_internal.h"
+
+namespace cellsrv {
+
+namespace {
+
+constexpr auto kPollPeriod = std::chrono::milliseconds(4);
+// Speed of the moves between sweeps and poses [mm/s].
+constexpr double kTransferSpeedMmPerS = 50.0;
+constexpr double kDescentSpeedMmPerS = 25.0;
+
+}  // namespace
+
+Eigen::Matrix3d ReferenceFlangeOrientation() {
+  Eigen::Matrix3d R;
+  R.col(0) = Eigen::Vector3d::UnitX();
+  R.col(1) = -Eigen::Vector3d::UnitY();
+  R.col(2) = -Eigen::Vector3d::UnitZ();
+  return R;
+}
+
+void Cell::WaitCellTime(OperationContext& context, CellDuration duration,
+                        const std::string& what) {
+  Clock& clock = hardware_->clock();
+  const CellTime until = clock.now() + duration;
+  while (clock.now() < until) {
+    context.ThrowIfCancelled(what);
+    if (context.shutting_down()) context.ThrowCancelled(what);
+    std::this_thread::sleep_for(kPollPeriod);
+  }
+}
+
+void Cell::MoveWristTo(OperationContext& context, const Eigen::Isometry3d& T_base_wrist,
+                       bool linear, double speed, const std::string& what) {
+  context.ThrowIfCancelled(what);
+  Robot& arm = hardware_->robot();
+  const Pose target = Pose::FromIsometry(T_base_wrist * arm.tool().ToIsometry());
+  arm.CheckReachable(target).ThrowIfUnreachable();
+  std::uint64_t motion_id = 0;
+  if (linear) {
+    CartesianMotion motion;
+    motion.speed_mm_per_s = speed;
+    motion_id = arm.MoveLinear(target, motion);
+  } else {
+    JointMotion motion;
+    motion.speed_fraction = speed;
+    motion_id = arm.MoveJointsToPose(target, motion);
+  }
+  WaitForMotion(
+      context, motion_id, [](const RobotState&) { return 0.0; }, what);
+}
+
+void Cell::ApproachWrist(OperationContext& context, const Eigen::Isometry3d& T_base_wrist,
+                         double clearance_mm) {
+  const Eigen::Isometry3d now = hardware_->robot().ReadState().T_base_wrist.ToIsometry();
+  const Eigen::Translation3d up(0.0, 0.0, clearance_mm);
+  // Already there (the next pose of a servo, or a sweep starting where the last one ended).
+  if ((now.translation() - T_base_wrist.translation()).norm() < 1e-3 &&
+      Eigen::AngleAxisd(now.rotation().transpose() * T_base_wrist.rotation()).angle() < 1e-6) {
+    return;
+  }
+  MoveWristTo(context, up * now, true, kTransferSpeedMmPerS, "the retract");
+  MoveWristTo(context, up * T_base_wrist, false, 0.25, "the transfer");
+  MoveWristTo(context, T_base_wrist, true, kDescentSpeedMmPerS, "the approach");
+}
+
+LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isometry3d& start,
+                                  const Eigen::Isometry3d& end, double speed_mm_per_s,
+                                  double rate_hz, const std::string& stage) {
+  ApproachWrist(context, start, 30.0);
+  // The arm rings for a while after a transfer; the sweep starts once it is still.
+  WaitCellTime(context, robot_settle_time(), "the sweep");
+  ProfileScanner& scanner = hardware_->scanner();
+  const auto check_scanner = [&] {
+    if (scanner.state() != Lifecycle::kActive) {
+      throw Error(ErrorCode::kFailedPrecondition, "SCANNER_FAULT",
+                  fmt::format("the scanner is {} during the {} sweep{}; nothing was stored",
+                              LifecycleName(scanner.state()), stage,
+                              scanner.fault_reason().empty() ? ""
+                                                             : " (" + scanner.fault_reason() + ")"));
+    }
+  };
+  check_scanner();
+  LaserSweepRecord record;
+  record.stage = stage;
+  record.sweep.orientation_stage = stage == "orientation";
+  PairedScans::Reader reader = paired_scans_->OpenReader();
+  record.first_sequence = scanner.LatestProfile().sequence + 1;
+  std::uint64_t last_read = 0;
+  const auto consume = [&](const std::vector<ScanSample>& samples) {
+    for (const ScanSample& sample : samples) {
+      if (sample.profile.sequence < record.first_sequence) continue;
+      last_read = sample.profile.sequence;
+      if (!sample.pose) {
+        ++record.unpaired_profiles;
+        continue;
+      }
+      calibration::SweepProfile profile;
+      profile.sequence = sample.profile.sequence;
+      profile.T_base_wrist = sample.pose->T_base_wrist.ToIsometry();
+      for (std::size_t i = 0; i < sample.profile.size(); ++i) {
+        if (sample.profile.valid[i]) profile.points_yz_mm.push_back(sample.profile.points_mm[i]);
+      }
+      record.sweep.profiles.push_back(std::move(profile));
+    }
+  };
+  scanner.StartFreeRunning(rate_hz);
+  try {
+    Robot& arm = hardware_->robot();
+    CartesianMotion motion;
+    motion.speed_mm_per_s = speed_mm_per_s;
+    const Pose target = Pose::FromIsometry(end * arm.tool().ToIsometry());
+    arm.CheckReachable(target).ThrowIfUnreachable();
+    const std::uint64_t motion_id = arm.MoveLinear(target, motion);
+    WaitForMotion(
+        context, motion_id,
+        [&](const RobotState&) {
+          consume(reader.Read(4096, std::chrono::steady_clock::now()));
+          return 0.0;
+        },
+        "the sweep");
+  } catch (...) {
+    if (scanner.state() == Lifecycle::kActive) scanner.StopFreeRunning();
+    throw;
+  }
+  check_scanner();
+  scanner.StopFreeRunning();
+  record.last_sequence = scanner.LatestProfile().sequence;
+  // The last profiles wait for their late latched poses (PairedScans gives up on a pose after
+  // its timeout, so by twice that every profile has come through, paired or not).
+  const internal::PairingDeadline deadline(hardware_->clock().now(), options_.scans.pose_timeout);
+  while (last_read < record.last_sequence) {
+    context.ThrowIfCancelled("the sweep");
+    if (context.shutting_down() || deadline.Passed(hardware_->clock().now())) {
+      throw Error(ErrorCode::kDeadlineExceeded, "SCAN_INCOMPLETE",
+                  fmt::format("the sweep's last profiles ({} to {}) did not come through the "
+                              "pairing in time",
+                              last_read + 1, record.last_sequence));
+    }
+    consume(reader.Read(4096, std::chrono::steady_clock::now() + kPollPeriod));
+  }
+  return record;
+}
+
+std::string Cell::NewCalibrationId(const std::string& prefix, const std::string& requested) {
+  return WithDatabase([&](storage::Database& db) {
+    storage::CalibrationRepository calibrations(db);
+    const auto taken = [&](const std::string& id) {
+      try {
+        calibrations.Get(id);
+        return true;
+      } catch (const storage::NotFoundError&) {
+        return false;
+      }
+    };
+    if (!requested.empty()) {
+      if (!storage::IsValidResourceId(requested)) {
+        throw Error(ErrorCode::kInvalidArgument, "INVALID_ID",
+                    fmt::format("calibration_id \"{}\" must match [a-z][a-z0-9-]{{0,62}}",
+                                requested),
+                    "calibration_id");
+      }
+      if (taken(requested)) {
+        throw Error(ErrorCode::kAlreadyExists, "CALIBRATION_EXISTS",
+                    fmt::format("calibrations/{} exists already; calibrations are immutable "
+                                "versions, choose another id",
+                                requested),
+                    "calibration_id");
+      }
+      return requested;
+    }
+    const std::string base = fmt::format("{}-{:%Y%m%d-%H%M%S}", prefix,
+                                         fmt::gmtime(std::chrono::system_clock::to_time_t(
+                                             std::chrono::system_clock::now())));
+    std::string id = base;
+    for (int n = 2; taken(id); ++n) id = fmt::format("{}-{}", base, n);
+    return id;
+  });
+}
+
+storage::Calibration Cell::StoreCalibration(const storage::Calibration& calibration,
+                                            bool keep_current) {
+  storage::Calibration stored = WithDatabase([&](storage::Database& db) {
+    return storage::CalibrationRepository(db).Create(
+        calibration,
+        keep_current ? storage::Activation::kKeepCurrent : storage::Activation::kActivate);
+  });
+  if (stored.active && stored.kind == storage::CalibrationKind::kTool) {
+    // The procedure holds the robot, so the tool can be set now; nothing else moves it.
+    hardware_->robot().SetTool(*stored.T_wrist_x);
+  }
+  spdlog::info("stored calibrations/{} ({}, {})", stored.id, storage::ToString(stored.kind),
+               stored.active ? "active" : "kept the current one active");
+  return stored;
+}
+
+storage::Calibration Cell::ActivateCalibration(const std::string& id,
+                                               const CommandContext& command) {
+  storage::Calibration calibration =
+      WithDatabase([&](storage::Database& db) { return storage::CalibrationRepository(db).Get(id); });
+  if (calibration.kind != storage::CalibrationKind::kTool) {
+    WithDatabase([&](storage::Database& db) { storage::CalibrationRepository(db).Activate(id); });
+    calibration.active = true;
+    return calibration;
+  }
+  std::lock_guard lock(devices_mutex_);
+  CheckCommand(command, "ActivateCalibration", kRobotDevice);
+  Robot& arm = hardware_->robot();
+  internal::CheckNotJogging(arm.ReadState());
+  const Pose previous = arm.tool();
+  arm.SetTool(*calibration.T_wrist_x);
+  try {
+    WithDatabase([&](storage::Database& db) { storage::CalibrationRepository(db).Activate(id); });
+  } catch (...) {
+    arm.SetTool(previous);
+    throw;
+  }
+  calibration.active = true;
+  return calibration;
+}
+
+OperationSnapshot Cell::StartVerifyCalibration(const VerifyCalibrationRequest& request,
+                                               const CommandContext& command) {
+  if (!(std::isfinite(request.tolerance_mm) && request.tolerance_mm > 0.0 &&
+        request.tolerance_mm <= 10.0)) {
+    throw Error(ErrorCode::kInvalidArgument, "INVALID_TOLERANCE",
+                fmt::format("tolerance_mm must be in (0, 10], got {}", request.tolerance_mm),
+                "tolerance_mm");
+  }
+  storage::Calibration calibration = WithDatabase([&](storage::Database& db) {
+    storage::CalibrationRepository calibrations(db);
+    if (!request.calibration_id.empty()) return calibrations.Get(request.calibration_id);
+    if (!request.kind) {
+      throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                  "name or kind is required: which calibration to verify", "kind");
+    }
+    return calibrations.GetActive(*request.kind);
+  });
+  if (calibration.kind == storage::CalibrationKind::kOverheadCamera) {
+    throw Error(ErrorCode::kInvalidArgument, "VERIFY_NOT_SUPPORTED",
+                "only laser and tool calibrations have a re-check; recalibrate the overhead "
+                "camera (CalibrateOverheadCamera)",
+                "name");
+  }
+  const bool laser = calibration.kind == storage::CalibrationKind::kLaser;
+  std::vector<std::string> devices{kRobotDevice};
+  if (laser) {
+    devices.emplace_back(kScannerDevice);
+  } else {
+    devices.push_back(CameraDevice(options_.calibration.tool_camera_a));
+    devices.push_back(CameraDevice(options_.calibration.tool_camera_b));
+  }
+  const bool detach = Detach(command);
+  std::lock_guard lock(devices_mutex_);
+  for (const std::string& device : devices) CheckCommand(command, "VerifyCalibration", device);
+  internal::CheckNotJogging(hardware_->robot().ReadState());
+  if (laser && hardware_->scanner().mode() == ScannerMode::kFreeRunning) {
+    throw Error(ErrorCode::kFailedPrecondition, "SCANNER_RUNNING",
+                "the scanner is free-running; stop it (StopProfileScanner) first");
+  }
+  return operations_.Start(
+      {.kind = "verify_calibration",
+       .target = storage::CalibrationRepository::ResourceName(calibration.id),
+       .result_type = OperationResultType("verify_calibration"),
+       .devices = devices,
+       .lease_id = command.lease_id,
+       .detached = detach},
+      [this, calibration, laser,
+       tolerance = request.tolerance_mm](OperationContext& context) -> std::any {
+        return laser ? VerifyLaser(context, calibration, tolerance)
+                     : VerifyTool(context, calibration, tolerance);
+      });
+}
+
+}  // namespace cellsrv
