@@ -77,7 +77,7 @@ std::optional<Eigen::Isometry3d> CrossingPose(const BallSweep& sweep,
 // Fits every sweep still in use with the mounting `X`; marks the ones that fail.
 void FitSweeps(const std::vector<BallSweep>& sweeps, const std::vector<std::size_t>& indices,
                const Eigen::Isometry3d& X, const BallMatchingSettings& settings,
-               bool find_crossing, std::vector<SweepFit>& fits) {
+               bool find_crossing, bool gate_rms, std::vector<SweepFit>& fits) {
   for (const std::size_t i : indices) {
     SweepFit& fit = fits[i];
     if (!fit.used) continue;
@@ -87,7 +87,7 @@ void FitSweeps(const std::vector<BallSweep>& sweeps, const std::vector<std::size
       fit.rejected_reason = "sphere fit failed: " + fit.sphere.failure_message;
       continue;
     }
-    if (fit.sphere.rms_residual_mm > settings.max_sweep_rms_mm) {
+    if (gate_rms && fit.sphere.rms_residual_mm > settings.max_sweep_rms_mm) {
       fit.used = false;
       std::ostringstream m;
       m << "sphere-fit RMS " << fit.sphere.rms_residual_mm << " mm above the limit "
@@ -156,14 +156,17 @@ SphereFitResult MeasureBallCentre(const BallSweep& sweep, const Eigen::Isometry3
   return FitSphere(AssembleSweep(sweep, T_wrist_laser), sphere);
 }
 
-BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
-                                     const Eigen::Isometry3d& initial_T_wrist_laser,
-                                     const BallMatchingSettings& settings) {
-  Validate(settings);
-  BallMatchingResult result;
+namespace {
+
+// Stage 1 (see the header): fills `result` (sweeps, orientation figures) and returns the
+// mounting with the solved orientation and the initial translation, or nullopt with the
+// failure in `result`. `all` receives every sweep's index.
+std::optional<Eigen::Isometry3d> SolveOrientationStage(
+    const std::vector<BallSweep>& sweeps, const Eigen::Isometry3d& initial_T_wrist_laser,
+    const BallMatchingSettings& settings, BallMatchingResult& result,
+    std::vector<std::size_t>& all, Eigen::Matrix3d& rotation_covariance) {
   result.sweeps.resize(sweeps.size());
   std::vector<std::size_t> orientation;
-  std::vector<std::size_t> all;
   for (std::size_t i = 0; i < sweeps.size(); ++i) {
     SweepFit& fit = result.sweeps[i];
     for (const SweepProfile& p : sweeps[i].profiles) {
@@ -196,17 +199,32 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
 
   // 1. The orientation, iterated.
   Eigen::Isometry3d X = initial_T_wrist_laser;
-  Eigen::Matrix3d rotation_covariance = Eigen::Matrix3d::Zero();
+  // A wrong plane shears the ball by about the orientation error times the ball's size: the
+  // first fits accept points that far off the sphere, later ones the shear the last correction
+  // left, down to the settings' band.
+  BallMatchingSettings iteration_settings = settings;
+  double band_mm = std::max(settings.sphere.inlier_band_mm, 1.5);
   for (int iteration = 1; iteration <= settings.max_orientation_iterations; ++iteration) {
-    FitSweeps(sweeps, orientation, X, settings, true, result.sweeps);
+    iteration_settings.sphere.inlier_band_mm = band_mm;
+    const bool final_band = band_mm <= settings.sphere.inlier_band_mm;
+    // A sweep rejected only for its shape at a wrong orientation is tried again.
+    for (const std::size_t i : orientation) {
+      SweepFit& fit = result.sweeps[i];
+      if (!fit.used && fit.rejected_reason.rfind("sphere", 0) == 0) {
+        fit.used = true;
+        fit.rejected_reason.clear();
+      }
+    }
+    FitSweeps(sweeps, orientation, X, iteration_settings, true, final_band, result.sweeps);
     const std::vector<std::size_t> used = Used(result.sweeps, orientation);
     const int k = static_cast<int>(used.size());
     if (k < settings.min_orientation_sweeps) {
-      return Fail(std::move(result), "TOO_FEW_VALID_SWEEPS",
+      result = Fail(std::move(result), "TOO_FEW_VALID_SWEEPS",
                   "only " + std::to_string(k) +
                       " valid sweeps at the reference orientation, fewer than " +
                       std::to_string(settings.min_orientation_sweeps),
                   k, settings.min_orientation_sweeps);
+      return std::nullopt;
     }
     const Eigen::Matrix3d Rt = R_reference->transpose();
     Eigen::Vector3d q_mean = Eigen::Vector3d::Zero();
@@ -227,10 +245,11 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
     const Eigen::JacobiSVD<Eigen::MatrixXd> svd(B, Eigen::ComputeThinU | Eigen::ComputeThinV);
     result.orientation_condition_number = ConditionNumber(svd);
     if (!(result.orientation_condition_number <= settings.max_condition_number)) {
-      return Fail(std::move(result), "ILL_CONDITIONED",
+      result = Fail(std::move(result), "ILL_CONDITIONED",
                   "the reference-orientation sweeps do not span the field of view: the "
                   "orientation system's condition number is above its limit",
                   result.orientation_condition_number, settings.max_condition_number);
+      return std::nullopt;
     }
     const Eigen::Vector3d e = svd.solve(rhs);
     // The sweeps' residual spread gives the correction's uncertainty (3 of the 3k equations
@@ -245,21 +264,56 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
     }
     result.orientation_iterations = iteration;
     result.orientation_last_step_rad = e.norm();
-    if (e.norm() < settings.orientation_tolerance_rad) {
+    band_mm = std::clamp(4.0 * settings.ball_diameter_mm * e.norm(), settings.sphere.inlier_band_mm,
+                         band_mm);
+    if (final_band && e.norm() < settings.orientation_tolerance_rad) {
       result.orientation_converged = true;
       break;
     }
   }
   if (!result.orientation_converged) {
-    return Fail(std::move(result), "ORIENTATION_NOT_CONVERGED",
+    result = Fail(std::move(result), "ORIENTATION_NOT_CONVERGED",
                 "the plane's orientation did not converge: its last correction [rad] is above "
                 "the tolerance",
                 result.orientation_last_step_rad, settings.orientation_tolerance_rad);
+    return std::nullopt;
   }
+  return X;
+}
+
+}  // namespace
+
+BallMatchingResult SolvePlaneOrientation(const std::vector<BallSweep>& sweeps,
+                                         const Eigen::Isometry3d& initial_T_wrist_laser,
+                                         const BallMatchingSettings& settings) {
+  Validate(settings);
+  BallMatchingResult result;
+  std::vector<std::size_t> all;
+  Eigen::Matrix3d rotation_covariance = Eigen::Matrix3d::Zero();
+  const auto X = SolveOrientationStage(sweeps, initial_T_wrist_laser, settings, result, all,
+                                       rotation_covariance);
+  if (!X) return result;
+  result.T_wrist_laser = *X;
+  result.covariance.block<3, 3>(3, 3) = rotation_covariance;
+  result.ok = true;
+  return result;
+}
+
+BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
+                                     const Eigen::Isometry3d& initial_T_wrist_laser,
+                                     const BallMatchingSettings& settings) {
+  Validate(settings);
+  BallMatchingResult result;
+  std::vector<std::size_t> all;
+  Eigen::Matrix3d rotation_covariance = Eigen::Matrix3d::Zero();
+  const auto solved = SolveOrientationStage(sweeps, initial_T_wrist_laser, settings, result, all,
+                                            rotation_covariance);
+  if (!solved) return result;
+  Eigen::Isometry3d X = *solved;
 
   // 2. The translation: centres with t = 0 are c - R_base_wrist * t.
   X.translation().setZero();
-  FitSweeps(sweeps, all, X, settings, false, result.sweeps);
+  FitSweeps(sweeps, all, X, settings, false, true, result.sweeps);
   const std::vector<std::size_t> used = Used(result.sweeps, all);
   std::vector<Eigen::Matrix3d> distinct;
   for (const std::size_t i : used) {
@@ -312,8 +366,21 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
   result.rms_sphere_residual_mm = std::sqrt(sphere_sq / n);
   const double sigma2 = r.squaredNorm() / std::max(1, 3 * n - 6);
   const Eigen::Matrix<double, 6, 6> translation_covariance = sigma2 * (A.transpose() * A).inverse();
+  // The orientation is not exact either: a remaining rotation error d turns the ball centre's
+  // lever v (the centre in the flange frame, from the laser's origin) and so moves every centre
+  // like a translation change v x d, which the translation absorbs without a residual.
+  Eigen::Vector3d lever = Eigen::Vector3d::Zero();
+  for (int j = 0; j < n; ++j) {
+    const SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
+    lever += fit.T_base_wrist_at_centre.rotation().transpose() *
+             (fit.sphere.centre_mm - fit.T_base_wrist_at_centre.translation());
+  }
+  const Eigen::Matrix3d S = Skew(lever / n);
   result.covariance.setZero();
-  result.covariance.block<3, 3>(0, 0) = translation_covariance.block<3, 3>(3, 3);
+  result.covariance.block<3, 3>(0, 0) =
+      translation_covariance.block<3, 3>(3, 3) + S * rotation_covariance * S.transpose();
+  result.covariance.block<3, 3>(0, 3) = S * rotation_covariance;
+  result.covariance.block<3, 3>(3, 0) = (S * rotation_covariance).transpose();
   result.covariance.block<3, 3>(3, 3) = rotation_covariance;
   if (result.max_centre_residual_mm > settings.max_centre_residual_mm) {
     return Fail(std::move(result), "RESIDUAL_TOO_LARGE",

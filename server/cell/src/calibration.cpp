@@ -60,7 +60,7 @@ void Cell::MoveWristTo(OperationContext& context, const Eigen::Isometry3d& T_bas
     motion_id = arm.MoveJointsToPose(target, motion);
   }
   WaitForMotion(
-      context, motion_id, [](const RobotState&) { return 0.0; }, what);
+      context, motion_id, [](const RobotState&) { return std::optional<double>(); }, what);
 }
 
 void Cell::ApproachWrist(OperationContext& context, const Eigen::Isometry3d& T_base_wrist,
@@ -129,7 +129,7 @@ LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isomet
         context, motion_id,
         [&](const RobotState&) {
           consume(reader.Read(4096, std::chrono::steady_clock::now()));
-          return 0.0;
+          return std::optional<double>();
         },
         "the sweep");
   } catch (...) {

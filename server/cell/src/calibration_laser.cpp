@@ -28,6 +28,9 @@ constexpr double kCentreRangeMm = 107.0;
 // the ball may be 10 mm off where it was said to be.
 constexpr double kSweepMarginMm = 4.0;
 constexpr double kLocateMarginMm = 14.0;
+// The orientation sweeps are made again when the first estimate of the plane is further than
+// this from the drawing [deg]: the ball then sat some 2 mm away from its planned place.
+constexpr double kReplanDeg = 1.0;
 
 // The flange orientations of the translation stage after the reference: tilts of the laser's
 // view (about horizontal axes through the ball) and turns about the vertical (the headings a
@@ -149,7 +152,7 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
         result.initial_T_wrist_laser = X0;
         calibration::BallMatchingSettings settings;
         settings.ball_diameter_mm = diameter;
-        const int total_sweeps = 1 + request.field_positions + request.orientations - 1;
+        int total_sweeps = 1 + request.field_positions + request.orientations - 1;
         int done = 0;
         const auto sweep = [&](const Eigen::Vector3d& centre, const Eigen::Matrix3d& R_laser,
                                double y, double z, double half, const Eigen::Isometry3d& X,
@@ -179,14 +182,35 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
         }
         const Eigen::Vector3d centre = found.centre_mm;
 
-        for (int k = 0; k < request.field_positions; ++k) {
-          result.sweeps.push_back(sweep(centre, ReferenceFlangeOrientation(),
-                                        kFieldPositions[k][0], kFieldPositions[k][1],
-                                        radius + kSweepMarginMm, X0, "orientation"));
+        const auto orientation_sweeps = [&](const Eigen::Isometry3d& X) {
+          for (int k = 0; k < request.field_positions; ++k) {
+            result.sweeps.push_back(sweep(centre, ReferenceFlangeOrientation(),
+                                          kFieldPositions[k][0], kFieldPositions[k][1],
+                                          radius + kSweepMarginMm, X, "orientation"));
+          }
+        };
+        orientation_sweeps(X0);
+        // The plane's orientation first: far off the drawing, the plan put the ball elsewhere in
+        // the field of view than it meant to (and the turned sweeps would miss it), so the
+        // orientation sweeps are made again, and the others planned, with the new estimate.
+        std::vector<calibration::BallSweep> first;
+        for (const LaserSweepRecord& r : result.sweeps) first.push_back(r.sweep);
+        const calibration::BallMatchingResult oriented =
+            calibration::SolvePlaneOrientation(first, X0, settings);
+        Eigen::Isometry3d X1 = X0;
+        if (oriented.ok) X1.linear() = oriented.T_wrist_laser.rotation();
+        result.replanned_after_deg = RadToDeg(Eigen::AngleAxisd(X0.rotation().transpose() *
+                                                                X1.rotation())
+                                                  .angle());
+        if (result.replanned_after_deg > kReplanDeg) {
+          result.sweeps.clear();
+          total_sweeps += request.field_positions;
+          orientation_sweeps(X1);
         }
+        const Eigen::Isometry3d& X_plan = X1;
         for (std::size_t j = 1; j < plan_orientations.size(); ++j) {
           result.sweeps.push_back(sweep(centre, plan_orientations[j], 0.0, kCentreRangeMm,
-                                        radius + kSweepMarginMm, X0, "translation"));
+                                        radius + kSweepMarginMm, X_plan, "translation"));
         }
         MoveWristTo(context,
                     Eigen::Translation3d(0.0, 0.0, 30.0) *
@@ -196,7 +220,7 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
         context.ReportProgress("solving", 92.0);
         std::vector<calibration::BallSweep> sweeps;
         for (const LaserSweepRecord& r : result.sweeps) sweeps.push_back(r.sweep);
-        result.solution = calibration::SolveBallMatching(sweeps, X0, settings);
+        result.solution = calibration::SolveBallMatching(sweeps, X_plan, settings);
         const calibration::BallMatchingResult& s = result.solution;
         if (!s.ok) {
           throw Error(ErrorCode::kFailedPrecondition, s.failure_reason,
@@ -220,11 +244,15 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
             "ball matching on a {} mm ball given at ({:.3f}, {:.3f}, {:.3f}) mm, found at "
             "({:.3f}, {:.3f}, {:.3f}) mm; {} sweeps at the reference orientation, {} at other "
             "orientations (tilts up to {:.1f} deg); sweeps at {} mm/s, scanner at {} Hz; "
-            "starting from T_wrist_laser ({:.3f}, {:.3f}, {:.3f}) mm",
+            "starting from T_wrist_laser ({:.3f}, {:.3f}, {:.3f}) mm{}",
             diameter, ball.x(), ball.y(), ball.z(), centre.x(), centre.y(), centre.z(),
             request.field_positions, plan_orientations.size() - 1,
             RadToDeg(request.max_tilt_rad), request.sweep_speed_mm_per_s, request.scanner_rate_hz,
-            X0.translation().x(), X0.translation().y(), X0.translation().z());
+            X0.translation().x(), X0.translation().y(), X0.translation().z(),
+            result.replanned_after_deg > kReplanDeg
+                ? fmt::format("; the orientation sweeps made again {:.2f} deg from the drawing",
+                              result.replanned_after_deg)
+                : "");
         c.report.figures = Figures({
             {"rms_centre_residual_mm", s.rms_centre_residual_mm},
             {"max_centre_residual_mm", s.max_centre_residual_mm},
@@ -245,12 +273,22 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
                                 [](const calibration::SweepFit& f) { return f.used; }))},
             {"sweeps_made", static_cast<double>(s.sweeps.size())},
         });
+        int checks = 0;
         for (std::size_t i = 0; i < s.sweeps.size(); ++i) {
           const calibration::SweepFit& f = s.sweeps[i];
           if (!f.used) continue;
           c.report.poses.push_back({result.sweeps[i].stage,
                                     Pose::FromIsometry(f.T_base_wrist_at_centre),
                                     f.centre_residual_mm});
+          // The re-check repeats the first three turned sweeps and compares their centres.
+          if (result.sweeps[i].stage == "translation" && checks < 3) {
+            ++checks;
+            for (int a = 0; a < 3; ++a) {
+              c.report.figures.push_back(
+                  {fmt::format("check_{}_ball_center_{}_mm", checks, "xyz"[a]),
+                   f.sphere.centre_mm(a)});
+            }
+          }
         }
         c.report.covariance_labels = {"tx_mm", "ty_mm", "tz_mm", "rx_rad", "ry_rad", "rz_rad"};
         c.report.covariance.assign(s.covariance.data(), s.covariance.data() + 36);
@@ -272,29 +310,36 @@ VerifyCalibrationResult Cell::VerifyLaser(OperationContext& context,
                             "and cannot be re-checked",
                             calibration.id, name));
   };
-  const Eigen::Vector3d stored(figure("ball_center_x_mm"), figure("ball_center_y_mm"),
-                               figure("ball_center_z_mm"));
   calibration::BallMatchingSettings settings;
   settings.ball_diameter_mm = figure("ball_diameter_mm");
   const double radius = 0.5 * settings.ball_diameter_mm;
   const Eigen::Isometry3d X = calibration.T_wrist_x->ToIsometry();
-  // The ball from three poses: the reference orientation and two of the work's headings.
-  const Eigen::Matrix3d R_ref = ReferenceFlangeOrientation();
-  const std::vector<Eigen::Matrix3d> orientations{
-      R_ref, Eigen::AngleAxisd(DegToRad(90.0), Eigen::Vector3d::UnitZ()).toRotationMatrix() * R_ref,
-      Eigen::AngleAxisd(DegToRad(15.0), Eigen::Vector3d::UnitX()).toRotationMatrix() * R_ref};
+  // The three turned sweeps the calibration checked itself against, made again: the same flange
+  // orientations and ball, so the arm's own orientation-dependent error is the same as then and
+  // what moved is the mounting (or the ball).
+  std::vector<std::pair<Eigen::Matrix3d, Eigen::Vector3d>> checks;
+  for (const auto& pose : calibration.report.poses) {
+    if (pose.stage != "translation" || checks.size() == 3) continue;
+    const int k = static_cast<int>(checks.size()) + 1;
+    const Eigen::Vector3d centre(figure(fmt::format("check_{}_ball_center_x_mm", k)),
+                                 figure(fmt::format("check_{}_ball_center_y_mm", k)),
+                                 figure(fmt::format("check_{}_ball_center_z_mm", k)));
+    checks.emplace_back(pose.T_base_wrist.ToIsometry().rotation(), centre);
+  }
+  if (checks.empty()) figure("check_1_ball_center_x_mm");
   VerifyCalibrationResult result;
   result.calibration_id = calibration.id;
   result.kind = calibration.kind;
   result.tolerance_mm = tolerance_mm;
-  std::vector<Eigen::Vector3d> centres;
-  for (std::size_t j = 0; j < orientations.size(); ++j) {
-    context.ReportProgress(fmt::format("sweep {} of {}", j + 1, orientations.size()),
-                           90.0 * static_cast<double>(j) / orientations.size());
-    const auto [start, end] =
-        PlanSweep(stored, orientations[j], 0.0, kCentreRangeMm, radius + kSweepMarginMm, X);
-    const LaserSweepRecord record =
-        SweepLaser(context, start, end, 10.0, 500.0, j == 0 ? "orientation" : "translation");
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  double worst = 0.0;
+  for (std::size_t j = 0; j < checks.size(); ++j) {
+    context.ReportProgress(fmt::format("sweep {} of {}", j + 1, checks.size()),
+                           90.0 * static_cast<double>(j) / checks.size());
+    const auto& [R_flange, then] = checks[j];
+    const auto [start, end] = PlanSweep(then, R_flange * X.rotation(), 0.0, kCentreRangeMm,
+                                        radius + kSweepMarginMm, X);
+    const LaserSweepRecord record = SweepLaser(context, start, end, 10.0, 500.0, "translation");
     const calibration::SphereFitResult fit = calibration::MeasureBallCentre(record.sweep, X, settings);
     if (!fit.ok() || fit.inliers < settings.min_points_per_sweep) {
       throw Error(ErrorCode::kFailedPrecondition, "BALL_NOT_FOUND",
@@ -302,29 +347,26 @@ VerifyCalibrationResult Cell::VerifyLaser(OperationContext& context,
                               "in sweep {}): the calibration does not hold, or the ball moved",
                               calibration.id, fit.inliers, j + 1));
     }
-    centres.push_back(fit.centre_mm);
-    const Eigen::Vector3d d = fit.centre_mm - stored;
-    result.figures.push_back({fmt::format("pose_{}_drift_mm", j + 1), d.norm()});
+    const Eigen::Vector3d d = fit.centre_mm - then;
+    sum += d;
+    worst = std::max(worst, d.norm());
+    result.figures.push_back({fmt::format("check_{}_drift_mm", j + 1), d.norm()});
   }
   MoveWristTo(context,
               Eigen::Translation3d(0.0, 0.0, 30.0) *
                   hardware_->robot().ReadState().T_base_wrist.ToIsometry(),
               true, 50.0, "the retract");
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& m : centres) mean += m;
-  mean /= static_cast<double>(centres.size());
-  double spread = 0.0;
-  for (const auto& m : centres) spread = std::max(spread, (m - mean).norm());
-  result.drift_vector_mm = mean - stored;
-  result.drift_mm = std::max(result.drift_vector_mm.norm(), spread);
+  result.drift_vector_mm = sum / static_cast<double>(checks.size());
+  result.drift_mm = worst;
   result.figures.push_back({"mean_drift_mm", result.drift_vector_mm.norm()});
-  result.figures.push_back({"spread_mm", spread});
   result.holds = result.drift_mm <= tolerance_mm;
   result.summary = fmt::format(
-      "calibrations/{} {}: the ball centre is {:.3f} mm from where it was measured at "
-      "calibration, the three poses agree within {:.3f} mm (tolerance {:.3f} mm)",
-      calibration.id, result.holds ? "holds" : "no longer holds", result.drift_vector_mm.norm(),
-      spread, tolerance_mm);
+      "calibrations/{} {}: the ball centre measured again from {} of the calibration's poses is "
+      "at most {:.3f} mm from where the calibration measured it (mean ({:.3f}, {:.3f}, {:.3f}) "
+      "mm, tolerance {:.3f} mm)",
+      calibration.id, result.holds ? "holds" : "no longer holds", checks.size(), worst,
+      result.drift_vector_mm.x(), result.drift_vector_mm.y(), result.drift_vector_mm.z(),
+      tolerance_mm);
   return result;
 }
 

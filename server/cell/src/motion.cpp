@@ -28,7 +28,7 @@ bool AtRest(const RobotState& s) {
 }  // namespace
 
 RobotState Cell::WaitForMotion(OperationContext& context, std::uint64_t motion_id,
-                               const std::function<double(const RobotState&)>& progress,
+                               const std::function<std::optional<double>(const RobotState&)>& progress,
                                const std::string& what) {
   Robot& r = hardware_->robot();
   RobotState s = r.ReadState();
@@ -41,7 +41,9 @@ RobotState Cell::WaitForMotion(OperationContext& context, std::uint64_t motion_i
     // At shutdown the stop is sent and the operation ends at once: the ramp needs the cell
     // clock, which may be paused and never bring the robot to rest.
     if (stop_sent && context.shutting_down()) context.ThrowCancelled(what);
-    context.ReportProgress(stop_sent ? "stopping" : "moving", progress(s));
+    if (const auto percent = progress(s)) {
+      context.ReportProgress(stop_sent ? "stopping" : "moving", *percent);
+    }
     std::this_thread::sleep_for(kPollPeriod);
     s = r.ReadState();
   }

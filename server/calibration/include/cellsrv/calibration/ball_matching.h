@@ -69,7 +69,9 @@ struct BallMatchingSettings {
   /// more than this.
   double distinct_orientation_rad = 0.05;
   double max_sweep_rms_mm = 0.1;         ///< [mm] A sweep's sphere-fit RMS above this: rejected.
-  double max_centre_residual_mm = 0.25;  ///< [mm] Gate on the translation system's worst residual.
+  /// [mm] Gate on the translation system's worst residual. The arm's own error changes by a few
+  /// tenths of a millimetre between the orientations; a sweep further off is bad data.
+  double max_centre_residual_mm = 0.6;
   double max_condition_number = 200.0;   ///< Gate on both least-squares systems.
 };
 
@@ -117,6 +119,14 @@ struct BallMatchingResult {
 BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
                                      const Eigen::Isometry3d& initial_T_wrist_laser,
                                      const BallMatchingSettings& settings);
+
+/// Stage 1 alone, from the orientation-stage sweeps (the others are ignored): the result's
+/// T_wrist_laser has the solved orientation and the initial translation, and only the
+/// orientation figures and the rotation block of the covariance are set. A procedure that
+/// started far off re-plans its sweeps with it.
+BallMatchingResult SolvePlaneOrientation(const std::vector<BallSweep>& sweeps,
+                                         const Eigen::Isometry3d& initial_T_wrist_laser,
+                                         const BallMatchingSettings& settings);
 
 /// The ball centre a single sweep measures with the mounting `T_wrist_laser` (the re-check and
 /// the evaluation use it): the robust sphere fit of the assembled points with the known radius.

@@ -19,7 +19,10 @@ namespace cellsrv::calibration {
 struct ToolTipFitSettings {
   int min_poses = 4;                   ///< Flange poses at least (3 orientations determine t).
   double max_condition_number = 50.0;  ///< Gate on the least-squares system.
-  double max_rms_residual_mm = 0.1;    ///< [mm] Gate on the poses' RMS residual.
+  /// [mm] Gate on the poses' RMS residual. The arm's own error changes by some tenths of a
+  /// millimetre between orientations 30 degrees apart (0.15 mm RMS on the mock cell); a servo
+  /// that ended on a wrong point is further off.
+  double max_rms_residual_mm = 0.3;
 };
 
 struct ToolTipFitResult {

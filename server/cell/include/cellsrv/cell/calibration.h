@@ -81,6 +81,9 @@ struct LaserCalibrationResult {
   /// The sweep that found the ball with the drawing's mounting.
   LaserSweepRecord locate_sweep;
   Eigen::Isometry3d initial_T_wrist_laser = Eigen::Isometry3d::Identity();
+  /// How far the first orientation estimate was from the start [deg]; above a degree the
+  /// orientation sweeps were made again with it (and the others planned with it).
+  double replanned_after_deg = 0.0;
 };
 
 struct ToolCalibrationRequest {

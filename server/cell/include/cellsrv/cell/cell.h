@@ -299,8 +299,10 @@ class Cell {
                                      const storage::Calibration& calibration, double tolerance_mm);
 
   // Waits until the robot ends motion `motion_id`; stops it when the operation is cancelled.
+  // Reports `progress` as the stage "moving" (or "stopping"); a procedure that keeps its own
+  // stage returns nullopt.
   RobotState WaitForMotion(OperationContext& context, std::uint64_t motion_id,
-                           const std::function<double(const RobotState&)>& progress,
+                           const std::function<std::optional<double>(const RobotState&)>& progress,
                            const std::string& what);
 
   Options options_;
