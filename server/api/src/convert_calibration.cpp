@@ -12,7 +12,7 @@ namespace cellsrv::api {
 namespace {
 
 Eigen::Vector3d FromProtoVector(const cell::v1::Vector3Mm& v, const std::string& field) {
-  const Eigen::Vector3d p(v.x_mm(), v.y_mm(), v.z_mm());
+  Eigen::Vector3d p(v.x_mm(), v.y_mm(), v.z_mm());
   if (!p.allFinite()) {
     throw Error(ErrorCode::kInvalidArgument, "NOT_FINITE",
                 fmt::format("{} must be finite, got ({}, {}, {})", field, p.x(), p.y(), p.z()),
@@ -81,8 +81,7 @@ cell::v1::Calibration ToProto(const storage::Calibration& c) {
   out.set_camera_parameters(std::string(c.camera_parameters.begin(), c.camera_parameters.end()));
   out.set_active(c.active);
   out.set_produced_by(c.produced_by);
-  *out.mutable_create_time() =
-      ToProto(SystemTime(std::chrono::microseconds(c.create_time_us)));
+  *out.mutable_create_time() = ToProto(SystemTime(std::chrono::microseconds(c.create_time_us)));
   out.set_rms_residual_mm(c.quality.rms_residual_mm);
   out.set_inliers(c.quality.inliers);
   out.set_iterations(c.quality.iterations);
@@ -132,13 +131,12 @@ ToolCalibrationRequest FromProto(const cell::v1::CalibrateToolRequest& r) {
     out.initial_T_wrist_tool = FromProto(r.initial_wrist_tool_pose(), "initial_wrist_tool_pose");
   }
   out.small_rotations = Or(r.small_rotations(), out.small_rotations);
-  out.small_rotation_rad = DegToRad(
-      Or(r.small_rotation_deg(), RadToDeg(out.small_rotation_rad), "small_rotation_deg"));
+  out.small_rotation_rad =
+      DegToRad(Or(r.small_rotation_deg(), RadToDeg(out.small_rotation_rad), "small_rotation_deg"));
   out.large_rotations = Or(r.large_rotations(), out.large_rotations);
-  out.large_rotation_rad = DegToRad(
-      Or(r.large_rotation_deg(), RadToDeg(out.large_rotation_rad), "large_rotation_deg"));
-  out.servo_tolerance_px =
-      Or(r.servo_tolerance_px(), out.servo_tolerance_px, "servo_tolerance_px");
+  out.large_rotation_rad =
+      DegToRad(Or(r.large_rotation_deg(), RadToDeg(out.large_rotation_rad), "large_rotation_deg"));
+  out.servo_tolerance_px = Or(r.servo_tolerance_px(), out.servo_tolerance_px, "servo_tolerance_px");
   out.keep_current = r.keep_current();
   return out;
 }

@@ -1,8 +1,8 @@
 #include "cellsrv/calibration/ball_matching.h"
 
 #include <algorithm>
-#include <limits>
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <sstream>
 #include <stdexcept>
@@ -44,8 +44,7 @@ void Validate(const BallMatchingSettings& s) {
         "min_points_per_sweep must be at least 10, got " + std::to_string(s.min_points_per_sweep));
   Check(s.max_orientation_iterations >= 1, "max_orientation_iterations must be at least 1");
   Check(s.orientation_tolerance_rad > 0.0, "orientation_tolerance_rad must be positive");
-  Check(s.max_sweep_rms_mm > 0.0 && s.max_centre_residual_mm > 0.0 &&
-            s.max_condition_number > 1.0,
+  Check(s.max_sweep_rms_mm > 0.0 && s.max_centre_residual_mm > 0.0 && s.max_condition_number > 1.0,
         "the gates must be positive (and the condition limit above 1)");
 }
 
@@ -76,8 +75,8 @@ std::optional<Eigen::Isometry3d> CrossingPose(const BallSweep& sweep,
 
 // Fits every sweep still in use with the mounting `X`; marks the ones that fail.
 void FitSweeps(const std::vector<BallSweep>& sweeps, const std::vector<std::size_t>& indices,
-               const Eigen::Isometry3d& X, const BallMatchingSettings& settings,
-               bool find_crossing, bool gate_rms, std::vector<SweepFit>& fits) {
+               const Eigen::Isometry3d& X, const BallMatchingSettings& settings, bool find_crossing,
+               bool gate_rms, std::vector<SweepFit>& fits) {
   for (const std::size_t i : indices) {
     SweepFit& fit = fits[i];
     if (!fit.used) continue;
@@ -163,8 +162,8 @@ namespace {
 // failure in `result`. `all` receives every sweep's index.
 std::optional<Eigen::Isometry3d> SolveOrientationStage(
     const std::vector<BallSweep>& sweeps, const Eigen::Isometry3d& initial_T_wrist_laser,
-    const BallMatchingSettings& settings, BallMatchingResult& result,
-    std::vector<std::size_t>& all, Eigen::Matrix3d& rotation_covariance) {
+    const BallMatchingSettings& settings, BallMatchingResult& result, std::vector<std::size_t>& all,
+    Eigen::Matrix3d& rotation_covariance) {
   result.sweeps.resize(sweeps.size());
   std::vector<std::size_t> orientation;
   for (std::size_t i = 0; i < sweeps.size(); ++i) {
@@ -220,10 +219,10 @@ std::optional<Eigen::Isometry3d> SolveOrientationStage(
     const int k = static_cast<int>(used.size());
     if (k < settings.min_orientation_sweeps) {
       result = Fail(std::move(result), "TOO_FEW_VALID_SWEEPS",
-                  "only " + std::to_string(k) +
-                      " valid sweeps at the reference orientation, fewer than " +
-                      std::to_string(settings.min_orientation_sweeps),
-                  k, settings.min_orientation_sweeps);
+                    "only " + std::to_string(k) +
+                        " valid sweeps at the reference orientation, fewer than " +
+                        std::to_string(settings.min_orientation_sweeps),
+                    k, settings.min_orientation_sweeps);
       return std::nullopt;
     }
     const Eigen::Matrix3d Rt = R_reference->transpose();
@@ -246,9 +245,9 @@ std::optional<Eigen::Isometry3d> SolveOrientationStage(
     result.orientation_condition_number = ConditionNumber(svd);
     if (!(result.orientation_condition_number <= settings.max_condition_number)) {
       result = Fail(std::move(result), "ILL_CONDITIONED",
-                  "the reference-orientation sweeps do not span the field of view: the "
-                  "orientation system's condition number is above its limit",
-                  result.orientation_condition_number, settings.max_condition_number);
+                    "the reference-orientation sweeps do not span the field of view: the "
+                    "orientation system's condition number is above its limit",
+                    result.orientation_condition_number, settings.max_condition_number);
       return std::nullopt;
     }
     const Eigen::Vector3d e = svd.solve(rhs);
@@ -273,9 +272,9 @@ std::optional<Eigen::Isometry3d> SolveOrientationStage(
   }
   if (!result.orientation_converged) {
     result = Fail(std::move(result), "ORIENTATION_NOT_CONVERGED",
-                "the plane's orientation did not converge: its last correction [rad] is above "
-                "the tolerance",
-                result.orientation_last_step_rad, settings.orientation_tolerance_rad);
+                  "the plane's orientation did not converge: its last correction [rad] is above "
+                  "the tolerance",
+                  result.orientation_last_step_rad, settings.orientation_tolerance_rad);
     return std::nullopt;
   }
   return X;

@@ -29,10 +29,10 @@ ToolTipFitResult FitToolTip(const std::vector<Eigen::Isometry3d>& T_base_wrist,
     return result;
   };
   if (n < settings.min_poses) {
-    return fail("TOO_FEW_POSES",
-                "only " + std::to_string(n) + " poses, fewer than " +
-                    std::to_string(settings.min_poses),
-                n, settings.min_poses);
+    return fail(
+        "TOO_FEW_POSES",
+        "only " + std::to_string(n) + " poses, fewer than " + std::to_string(settings.min_poses), n,
+        settings.min_poses);
   }
   // [R_i  -I] [t; P] = -o_i
   Eigen::MatrixXd A(3 * n, 6);
@@ -44,8 +44,7 @@ ToolTipFitResult FitToolTip(const std::vector<Eigen::Isometry3d>& T_base_wrist,
   }
   const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeThinU | Eigen::ComputeThinV);
   const auto& s = svd.singularValues();
-  result.condition_number =
-      s(5) > 0.0 ? s(0) / s(5) : std::numeric_limits<double>::infinity();
+  result.condition_number = s(5) > 0.0 ? s(0) / s(5) : std::numeric_limits<double>::infinity();
   if (!(result.condition_number <= settings.max_condition_number)) {
     return fail("ILL_CONDITIONED",
                 "the orientations do not determine the tip: the system's condition number is "

@@ -8,10 +8,10 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cell_internal.h"
 #include "cellsrv/cell/cell.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/errors.h"
-#include "cell_internal.h"
 
 namespace cellsrv {
 
@@ -32,8 +32,7 @@ Eigen::Matrix3d ReferenceFlangeOrientation() {
   return R;
 }
 
-void Cell::WaitCellTime(OperationContext& context, CellDuration duration,
-                        const std::string& what) {
+void Cell::WaitCellTime(OperationContext& context, CellDuration duration, const std::string& what) {
   Clock& clock = hardware_->clock();
   const CellTime until = clock.now() + duration;
   while (clock.now() < until) {
@@ -86,11 +85,11 @@ LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isomet
   ProfileScanner& scanner = hardware_->scanner();
   const auto check_scanner = [&] {
     if (scanner.state() != Lifecycle::kActive) {
-      throw Error(ErrorCode::kFailedPrecondition, "SCANNER_FAULT",
-                  fmt::format("the scanner is {} during the {} sweep{}; nothing was stored",
-                              LifecycleName(scanner.state()), stage,
-                              scanner.fault_reason().empty() ? ""
-                                                             : " (" + scanner.fault_reason() + ")"));
+      throw Error(
+          ErrorCode::kFailedPrecondition, "SCANNER_FAULT",
+          fmt::format("the scanner is {} during the {} sweep{}; nothing was stored",
+                      LifecycleName(scanner.state()), stage,
+                      scanner.fault_reason().empty() ? "" : " (" + scanner.fault_reason() + ")"));
     }
   };
   check_scanner();
@@ -168,10 +167,10 @@ std::string Cell::NewCalibrationId(const std::string& prefix, const std::string&
     };
     if (!requested.empty()) {
       if (!storage::IsValidResourceId(requested)) {
-        throw Error(ErrorCode::kInvalidArgument, "INVALID_ID",
-                    fmt::format("calibration_id \"{}\" must match [a-z][a-z0-9-]{{0,62}}",
-                                requested),
-                    "calibration_id");
+        throw Error(
+            ErrorCode::kInvalidArgument, "INVALID_ID",
+            fmt::format("calibration_id \"{}\" must match [a-z][a-z0-9-]{{0,62}}", requested),
+            "calibration_id");
       }
       if (taken(requested)) {
         throw Error(ErrorCode::kAlreadyExists, "CALIBRATION_EXISTS",
@@ -182,9 +181,9 @@ std::string Cell::NewCalibrationId(const std::string& prefix, const std::string&
       }
       return requested;
     }
-    const std::string base = fmt::format("{}-{:%Y%m%d-%H%M%S}", prefix,
-                                         fmt::gmtime(std::chrono::system_clock::to_time_t(
-                                             std::chrono::system_clock::now())));
+    const std::string base = fmt::format(
+        "{}-{:%Y%m%d-%H%M%S}", prefix,
+        fmt::gmtime(std::chrono::system_clock::to_time_t(std::chrono::system_clock::now())));
     std::string id = base;
     for (int n = 2; taken(id); ++n) id = fmt::format("{}-{}", base, n);
     return id;
@@ -209,8 +208,8 @@ storage::Calibration Cell::StoreCalibration(const storage::Calibration& calibrat
 
 storage::Calibration Cell::ActivateCalibration(const std::string& id,
                                                const CommandContext& command) {
-  storage::Calibration calibration =
-      WithDatabase([&](storage::Database& db) { return storage::CalibrationRepository(db).Get(id); });
+  storage::Calibration calibration = WithDatabase(
+      [&](storage::Database& db) { return storage::CalibrationRepository(db).Get(id); });
   if (calibration.kind != storage::CalibrationKind::kTool) {
     WithDatabase([&](storage::Database& db) { storage::CalibrationRepository(db).Activate(id); });
     calibration.active = true;
@@ -271,18 +270,17 @@ OperationSnapshot Cell::StartVerifyCalibration(const VerifyCalibrationRequest& r
     throw Error(ErrorCode::kFailedPrecondition, "SCANNER_RUNNING",
                 "the scanner is free-running; stop it (StopProfileScanner) first");
   }
-  return operations_.Start(
-      {.kind = "verify_calibration",
-       .target = storage::CalibrationRepository::ResourceName(calibration.id),
-       .result_type = OperationResultType("verify_calibration"),
-       .devices = devices,
-       .lease_id = command.lease_id,
-       .detached = detach},
-      [this, calibration, laser,
-       tolerance = request.tolerance_mm](OperationContext& context) -> std::any {
-        return laser ? VerifyLaser(context, calibration, tolerance)
-                     : VerifyTool(context, calibration, tolerance);
-      });
+  return operations_.Start({.kind = "verify_calibration",
+                            .target = storage::CalibrationRepository::ResourceName(calibration.id),
+                            .result_type = OperationResultType("verify_calibration"),
+                            .devices = devices,
+                            .lease_id = command.lease_id,
+                            .detached = detach},
+                           [this, calibration, laser, tolerance = request.tolerance_mm](
+                               OperationContext& context) -> std::any {
+                             return laser ? VerifyLaser(context, calibration, tolerance)
+                                          : VerifyTool(context, calibration, tolerance);
+                           });
 }
 
 }  // namespace cellsrv

@@ -6,9 +6,9 @@
 
 #include <fmt/format.h>
 
+#include "cell_internal.h"
 #include "cellsrv/cell/cell.h"
 #include "cellsrv/storage/database.h"
-#include "cell_internal.h"
 
 namespace cellsrv {
 
@@ -19,9 +19,9 @@ namespace {
 // corners and the middle. They spread across the line (y, for the rotation about the laser's
 // z) and along the range (z, for the rotation about its y), inside the 80 to 130 mm range with
 // the ball's near side (12.7 mm closer) still in it.
-constexpr double kFieldPositions[][2] = {{-8.0, 97.0}, {8.0, 97.0},  {0.0, 118.0},
-                                         {-8.0, 118.0}, {8.0, 118.0}, {0.0, 107.0},
-                                         {0.0, 97.0},  {-8.0, 107.0}, {8.0, 107.0}};
+constexpr double kFieldPositions[][2] = {{-8.0, 97.0},  {8.0, 97.0},   {0.0, 118.0},
+                                         {-8.0, 118.0}, {8.0, 118.0},  {0.0, 107.0},
+                                         {0.0, 97.0},   {-8.0, 107.0}, {8.0, 107.0}};
 // The ball's centre at mid-range for the other sweeps [mm].
 constexpr double kCentreRangeMm = 107.0;
 // How far past the ball's rim a sweep starts and ends [mm]; the locating sweep goes further, as
@@ -46,10 +46,10 @@ std::vector<Eigen::Matrix3d> TranslationOrientations(int count, double max_tilt_
   const auto turn = [&](double deg) -> Eigen::Matrix3d {
     return Eigen::AngleAxisd(DegToRad(deg), Eigen::Vector3d::UnitZ()).toRotationMatrix() * R_ref;
   };
-  const std::vector<Eigen::Matrix3d> all{
-      tilt(0.0),   tilt(90.0),  turn(90.0), tilt(180.0), tilt(270.0), turn(-90.0),
-      turn(45.0),  turn(-45.0), tilt(45.0), tilt(135.0), tilt(225.0), tilt(315.0),
-      turn(135.0), turn(-135.0), turn(180.0)};
+  const std::vector<Eigen::Matrix3d> all{tilt(0.0),   tilt(90.0),   turn(90.0),  tilt(180.0),
+                                         tilt(270.0), turn(-90.0),  turn(45.0),  turn(-45.0),
+                                         tilt(45.0),  tilt(135.0),  tilt(225.0), tilt(315.0),
+                                         turn(135.0), turn(-135.0), turn(180.0)};
   return {all.begin(), all.begin() + std::min<std::size_t>(all.size(), count - 1)};
 }
 
@@ -96,15 +96,14 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
   CheckRange(request.max_tilt_rad >= DegToRad(1.0) && request.max_tilt_rad <= DegToRad(45.0),
              "max_tilt_deg",
              fmt::format("max_tilt_deg must be 1 to 45, got {}", RadToDeg(request.max_tilt_rad)));
-  CheckRange(request.sweep_speed_mm_per_s >= 1.0 && request.sweep_speed_mm_per_s <= 50.0,
-             "sweep_speed_mm_per_s",
-             fmt::format("sweep_speed_mm_per_s must be 1 to 50, got {}",
-                         request.sweep_speed_mm_per_s));
+  CheckRange(
+      request.sweep_speed_mm_per_s >= 1.0 && request.sweep_speed_mm_per_s <= 50.0,
+      "sweep_speed_mm_per_s",
+      fmt::format("sweep_speed_mm_per_s must be 1 to 50, got {}", request.sweep_speed_mm_per_s));
   const double max_rate = hardware_->scanner().info().max_rate_hz;
-  CheckRange(request.scanner_rate_hz >= 50.0 && request.scanner_rate_hz <= max_rate,
-             "scanner_rate_hz",
-             fmt::format("scanner_rate_hz must be 50 to {}, got {}", max_rate,
-                         request.scanner_rate_hz));
+  CheckRange(
+      request.scanner_rate_hz >= 50.0 && request.scanner_rate_hz <= max_rate, "scanner_rate_hz",
+      fmt::format("scanner_rate_hz must be 50 to {}, got {}", max_rate, request.scanner_rate_hz));
   const Pose initial_pose = request.initial_T_wrist_laser.value_or(setup.laser_drawing);
   const std::string id = NewCalibrationId("laser", request.calibration_id);
   const bool detach = Detach(command);
@@ -146,8 +145,8 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
        .devices = {kRobotDevice, kScannerDevice},
        .lease_id = command.lease_id,
        .detached = detach},
-      [this, request, id, ball, diameter, X0, radius, plan_orientations](
-          OperationContext& context) -> std::any {
+      [this, request, id, ball, diameter, X0, radius,
+       plan_orientations](OperationContext& context) -> std::any {
         LaserCalibrationResult result;
         result.initial_T_wrist_laser = X0;
         calibration::BallMatchingSettings settings;
@@ -199,9 +198,8 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
             calibration::SolvePlaneOrientation(first, X0, settings);
         Eigen::Isometry3d X1 = X0;
         if (oriented.ok) X1.linear() = oriented.T_wrist_laser.rotation();
-        result.replanned_after_deg = RadToDeg(Eigen::AngleAxisd(X0.rotation().transpose() *
-                                                                X1.rotation())
-                                                  .angle());
+        result.replanned_after_deg =
+            RadToDeg(Eigen::AngleAxisd(X0.rotation().transpose() * X1.rotation()).angle());
         if (result.replanned_after_deg > kReplanDeg) {
           result.sweeps.clear();
           total_sweeps += request.field_positions;
@@ -224,8 +222,8 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
         const calibration::BallMatchingResult& s = result.solution;
         if (!s.ok) {
           throw Error(ErrorCode::kFailedPrecondition, s.failure_reason,
-                      fmt::format("{}: {:.6g}, limit {:.6g}; nothing was stored",
-                                  s.failure_message, s.failure_figure, s.failure_limit));
+                      fmt::format("{}: {:.6g}, limit {:.6g}; nothing was stored", s.failure_message,
+                                  s.failure_figure, s.failure_limit));
         }
         context.ThrowIfCancelled("the laser calibration");
 
@@ -246,9 +244,9 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
             "orientations (tilts up to {:.1f} deg); sweeps at {} mm/s, scanner at {} Hz; "
             "starting from T_wrist_laser ({:.3f}, {:.3f}, {:.3f}) mm{}",
             diameter, ball.x(), ball.y(), ball.z(), centre.x(), centre.y(), centre.z(),
-            request.field_positions, plan_orientations.size() - 1,
-            RadToDeg(request.max_tilt_rad), request.sweep_speed_mm_per_s, request.scanner_rate_hz,
-            X0.translation().x(), X0.translation().y(), X0.translation().z(),
+            request.field_positions, plan_orientations.size() - 1, RadToDeg(request.max_tilt_rad),
+            request.sweep_speed_mm_per_s, request.scanner_rate_hz, X0.translation().x(),
+            X0.translation().y(), X0.translation().z(),
             result.replanned_after_deg > kReplanDeg
                 ? fmt::format("; the orientation sweeps made again {:.2f} deg from the drawing",
                               result.replanned_after_deg)
@@ -283,10 +281,13 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
           // The re-check repeats the first three turned sweeps and compares their centres.
           if (result.sweeps[i].stage == "translation" && checks < 3) {
             ++checks;
+            // Measured with the final mounting (the solution's fits have no translation).
+            const Eigen::Vector3d measured =
+                calibration::MeasureBallCentre(result.sweeps[i].sweep, s.T_wrist_laser, settings)
+                    .centre_mm;
             for (int a = 0; a < 3; ++a) {
               c.report.figures.push_back(
-                  {fmt::format("check_{}_ball_center_{}_mm", checks, "xyz"[a]),
-                   f.sphere.centre_mm(a)});
+                  {fmt::format("check_{}_ball_center_{}_mm", checks, "xyz"[a]), measured(a)});
             }
           }
         }
@@ -337,10 +338,11 @@ VerifyCalibrationResult Cell::VerifyLaser(OperationContext& context,
     context.ReportProgress(fmt::format("sweep {} of {}", j + 1, checks.size()),
                            90.0 * static_cast<double>(j) / checks.size());
     const auto& [R_flange, then] = checks[j];
-    const auto [start, end] = PlanSweep(then, R_flange * X.rotation(), 0.0, kCentreRangeMm,
-                                        radius + kSweepMarginMm, X);
+    const auto [start, end] =
+        PlanSweep(then, R_flange * X.rotation(), 0.0, kCentreRangeMm, radius + kSweepMarginMm, X);
     const LaserSweepRecord record = SweepLaser(context, start, end, 10.0, 500.0, "translation");
-    const calibration::SphereFitResult fit = calibration::MeasureBallCentre(record.sweep, X, settings);
+    const calibration::SphereFitResult fit =
+        calibration::MeasureBallCentre(record.sweep, X, settings);
     if (!fit.ok() || fit.inliers < settings.min_points_per_sweep) {
       throw Error(ErrorCode::kFailedPrecondition, "BALL_NOT_FOUND",
                   fmt::format("the ball is not where calibrations/{} measured it ({} ball points "

@@ -6,13 +6,13 @@
 #include <cmath>
 #include <functional>
 
-#include <Eigen/SVD>
 #include <fmt/format.h>
+#include <Eigen/SVD>
 
+#include "cell_internal.h"
 #include "cellsrv/cell/cell.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/vision/tool_tip_detector.h"
-#include "cell_internal.h"
 
 namespace cellsrv {
 
@@ -146,11 +146,11 @@ class ToolServo {
       ++s.iterations;
     }
     if (std::max(s.error_a_px, s.error_b_px) > kMaxServoErrorPx) {
-      throw Error(ErrorCode::kFailedPrecondition, "SERVO_NOT_CONVERGED",
-                  fmt::format("the tip stayed {:.2f} px ({}) and {:.2f} px ({}) from the "
-                              "reference pixels after {} servo steps, limit {} px",
-                              s.error_a_px, id_a_, s.error_b_px, id_b_, s.iterations,
-                              kMaxServoErrorPx));
+      throw Error(
+          ErrorCode::kFailedPrecondition, "SERVO_NOT_CONVERGED",
+          fmt::format("the tip stayed {:.2f} px ({}) and {:.2f} px ({}) from the "
+                      "reference pixels after {} servo steps, limit {} px",
+                      s.error_a_px, id_a_, s.error_b_px, id_b_, s.iterations, kMaxServoErrorPx));
     }
     return s;
   }
@@ -184,23 +184,23 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
   CheckRange(station.allFinite(), "station_mm", "station_mm must be finite");
   CheckRange(request.small_rotations >= 3 && request.small_rotations <= 12, "small_rotations",
              fmt::format("small_rotations must be 3 to 12, got {}", request.small_rotations));
-  CheckRange(request.small_rotation_rad >= DegToRad(1.0) &&
-                 request.small_rotation_rad <= DegToRad(10.0),
-             "small_rotation_deg",
-             fmt::format("small_rotation_deg must be 1 to 10, got {}",
-                         RadToDeg(request.small_rotation_rad)));
+  CheckRange(
+      request.small_rotation_rad >= DegToRad(1.0) && request.small_rotation_rad <= DegToRad(10.0),
+      "small_rotation_deg",
+      fmt::format("small_rotation_deg must be 1 to 10, got {}",
+                  RadToDeg(request.small_rotation_rad)));
   CheckRange(request.large_rotations >= 3 && request.large_rotations <= 24, "large_rotations",
              fmt::format("large_rotations must be 3 to 24, got {}", request.large_rotations));
-  CheckRange(request.large_rotation_rad >= DegToRad(10.0) &&
-                 request.large_rotation_rad <= DegToRad(45.0),
-             "large_rotation_deg",
-             fmt::format("large_rotation_deg must be 10 to 45, got {}",
-                         RadToDeg(request.large_rotation_rad)));
-  CheckRange(request.servo_tolerance_px >= 0.02 && request.servo_tolerance_px <= 2.0,
-             "servo_tolerance_px",
-             fmt::format("servo_tolerance_px must be 0.02 to 2, got {}",
-                         request.servo_tolerance_px));
-  const Eigen::Isometry3d X0 = request.initial_T_wrist_tool.value_or(setup.tool_drawing).ToIsometry();
+  CheckRange(
+      request.large_rotation_rad >= DegToRad(10.0) && request.large_rotation_rad <= DegToRad(45.0),
+      "large_rotation_deg",
+      fmt::format("large_rotation_deg must be 10 to 45, got {}",
+                  RadToDeg(request.large_rotation_rad)));
+  CheckRange(
+      request.servo_tolerance_px >= 0.02 && request.servo_tolerance_px <= 2.0, "servo_tolerance_px",
+      fmt::format("servo_tolerance_px must be 0.02 to 2, got {}", request.servo_tolerance_px));
+  const Eigen::Isometry3d X0 =
+      request.initial_T_wrist_tool.value_or(setup.tool_drawing).ToIsometry();
   const std::string id = NewCalibrationId("tool", request.calibration_id);
   const bool detach = Detach(command);
   const std::string cam_a = setup.tool_camera_a;
@@ -295,10 +295,10 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
         calibration::ToolTipFitSettings fit_settings;
         const calibration::ToolTipFitResult first = calibration::FitToolTip(flanges, fit_settings);
         if (!first.ok) {
-          throw Error(ErrorCode::kFailedPrecondition, first.failure_reason,
-                      fmt::format("coarse tip: {}: {:.6g}, limit {:.6g}; nothing was stored",
-                                  first.failure_message, first.failure_figure,
-                                  first.failure_limit));
+          throw Error(
+              ErrorCode::kFailedPrecondition, first.failure_reason,
+              fmt::format("coarse tip: {}: {:.6g}, limit {:.6g}; nothing was stored",
+                          first.failure_message, first.failure_figure, first.failure_limit));
         }
         tip = first.tip_wrist_mm;
         point = first.point_base_mm;
@@ -311,8 +311,8 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
         const calibration::ToolTipFitResult& f = result.fit;
         if (!f.ok) {
           throw Error(ErrorCode::kFailedPrecondition, f.failure_reason,
-                      fmt::format("{}: {:.6g}, limit {:.6g}; nothing was stored",
-                                  f.failure_message, f.failure_figure, f.failure_limit));
+                      fmt::format("{}: {:.6g}, limit {:.6g}; nothing was stored", f.failure_message,
+                                  f.failure_figure, f.failure_limit));
         }
         context.ThrowIfCancelled("the tool calibration");
         for (std::size_t i = 0; i < result.poses.size(); ++i) {
@@ -338,9 +338,9 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
             "{} rotations of {:.1f} deg, then {} of up to {:.1f} deg about the coarse tip; "
             "servo tolerance {} px; starting from the tip ({:.3f}, {:.3f}, {:.3f}) mm",
             cam_a, cam_b, station.x(), station.y(), station.z(), coarse.size(),
-            RadToDeg(request.small_rotation_rad), fine.size(),
-            RadToDeg(request.large_rotation_rad), request.servo_tolerance_px,
-            X0.translation().x(), X0.translation().y(), X0.translation().z());
+            RadToDeg(request.small_rotation_rad), fine.size(), RadToDeg(request.large_rotation_rad),
+            request.servo_tolerance_px, X0.translation().x(), X0.translation().y(),
+            X0.translation().z());
         double worst_px = 0.0;
         for (const auto& p : result.poses) {
           for (double e : p.pixel_error_px) worst_px = std::max(worst_px, e);

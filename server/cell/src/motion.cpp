@@ -7,8 +7,8 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
-#include "cellsrv/cell/cell.h"
 #include "cell_internal.h"
+#include "cellsrv/cell/cell.h"
 
 namespace cellsrv {
 
@@ -27,9 +27,10 @@ bool AtRest(const RobotState& s) {
 
 }  // namespace
 
-RobotState Cell::WaitForMotion(OperationContext& context, std::uint64_t motion_id,
-                               const std::function<std::optional<double>(const RobotState&)>& progress,
-                               const std::string& what) {
+RobotState Cell::WaitForMotion(
+    OperationContext& context, std::uint64_t motion_id,
+    const std::function<std::optional<double>(const RobotState&)>& progress,
+    const std::string& what) {
   Robot& r = hardware_->robot();
   RobotState s = r.ReadState();
   bool stop_sent = false;

@@ -7,7 +7,7 @@ foreach(name api arbitration robot sensors shutdown)
 endforeach()
 
 # The calibrations against the mock cell's ground truth: long procedures (many sweeps and servo
-# poses), run with the simulated clock as fast as it goes.
+# poses), run with the simulated clock at ten times real time.
 cell_add_test(test_server_calibration SOURCES test_server_calibration.cpp
   LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage PROPERTIES TIMEOUT 1800)
 target_include_directories(test_server_calibration PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")

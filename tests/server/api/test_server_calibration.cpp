@@ -136,8 +136,8 @@ class CalibrationTest : public MockCellApiTest {
     scan.speed_mm_per_s = 10.0;
     scan.rate_hz = 500.0;
     const auto op = cell_->StartScan(scan, Command());
-    const auto done =
-        cell_->operations().WaitDone(op.id, std::chrono::steady_clock::now() + std::chrono::minutes(2));
+    const auto done = cell_->operations().WaitDone(
+        op.id, std::chrono::steady_clock::now() + std::chrono::minutes(2));
     EXPECT_FALSE(done.error.has_value()) << done.error->message;
     const auto result = std::any_cast<ScanResult>(done.response);
     BallSweep sweep;
@@ -191,9 +191,9 @@ class LaserCalibrationErrorsOffTest : public CalibrationTest {
 };
 
 TEST_F(LaserCalibrationErrorsOffTest, MatchesTheTrueMountingAndSurvivesARestart) {
-  database_path_ =
-      (std::filesystem::temp_directory_path() / ("cellsrv-calibration-" + std::to_string(::getpid()) + ".sqlite3"))
-          .string();
+  database_path_ = (std::filesystem::temp_directory_path() /
+                    ("cellsrv-calibration-" + std::to_string(::getpid()) + ".sqlite3"))
+                       .string();
   std::filesystem::remove(database_path_);
   RestartCell();
   calibration_stub_ = cell::v1::CalibrationService::NewStub(channel_);
@@ -273,8 +273,8 @@ TEST_F(LaserCalibrationTest, DefaultErrorsReportTheArmsPartAndTheBallStaysPut) {
     Eigen::Vector3d axis(uniform(rng), uniform(rng), uniform(rng));
     axis.normalize();
     const double angle = DegToRad(15.0) * std::abs(uniform(rng));
-    const Eigen::Matrix3d R =
-        Eigen::AngleAxisd(angle, axis).toRotationMatrix() * headings[static_cast<std::size_t>(i) % 3];
+    const Eigen::Matrix3d R = Eigen::AngleAxisd(angle, axis).toRotationMatrix() *
+                              headings[static_cast<std::size_t>(i) % 3];
     const BallSweep sweep = SweepBall(R, ball, X);
     const auto a = calibration::MeasureBallCentre(sweep, X, {});
     const auto b = calibration::MeasureBallCentre(sweep, truth, {});
@@ -306,7 +306,8 @@ TEST_F(LaserCalibrationTest, DefaultErrorsReportTheArmsPartAndTheBallStaysPut) {
 
 TEST_F(LaserCalibrationTest, ConvergesFromFiveDegreesAndTenMillimetresOff) {
   cell::v1::CalibrateLaserRequest request;
-  const Eigen::Vector3d ball = mock_->Truth().ball_center_world_mm() + Eigen::Vector3d(6.0, -6.0, 5.3);
+  const Eigen::Vector3d ball =
+      mock_->Truth().ball_center_world_mm() + Eigen::Vector3d(6.0, -6.0, 5.3);
   *request.mutable_ball_center_mm() = ToProtoVector(ball);
   const Eigen::Isometry3d drawing = options_.calibration.laser_drawing.ToIsometry();
   Eigen::Isometry3d start = drawing;
@@ -418,8 +419,8 @@ TEST_F(ToolCalibrationErrorsOffTest, MatchesTheTrueTip) {
               (tip - truth).norm(), result.calibration().rms_residual_mm());
   EXPECT_LE((tip - truth).norm(), 0.05);
   // Active: the controller's tool is the new one.
-  EXPECT_TRUE(mock_->robot().tool().ToIsometry().isApprox(FromWire(result.calibration().wrist_pose()),
-                                                          1e-12));
+  EXPECT_TRUE(mock_->robot().tool().ToIsometry().isApprox(
+      FromWire(result.calibration().wrist_pose()), 1e-12));
 }
 
 class ToolCalibrationTest : public CalibrationTest {};
@@ -430,10 +431,11 @@ TEST_F(ToolCalibrationTest, DefaultErrorsKeepTheTipOnOnePointAndTheRecheckSeesAC
   const auto core = CoreResult<ToolCalibrationResult>(op.name());
   const Eigen::Isometry3d tool = core.calibration.T_wrist_x->ToIsometry();
   const Eigen::Isometry3d truth = mock_->Truth().T_wrist_tool();
-  std::printf("[figure] tool, default errors: tip %.4f mm from the truth, rms residual %.4f mm, "
-              "max %.4f mm, condition %.1f\n",
-              (tool.translation() - truth.translation()).norm(), core.fit.rms_residual_mm,
-              core.fit.max_residual_mm, core.fit.condition_number);
+  std::printf(
+      "[figure] tool, default errors: tip %.4f mm from the truth, rms residual %.4f mm, "
+      "max %.4f mm, condition %.1f\n",
+      (tool.translation() - truth.translation()).norm(), core.fit.rms_residual_mm,
+      core.fit.max_residual_mm, core.fit.condition_number);
 
   // The true tip sent with the new tool (and with the true tool) to one point from 10 new
   // orientations, each within 15 degrees of the reference.
@@ -469,9 +471,10 @@ TEST_F(ToolCalibrationTest, DefaultErrorsKeepTheTipOnOnePointAndTheRecheckSeesAC
     for (const auto& p : c) worst = std::max(worst, (p - mean).norm());
     return worst;
   };
-  std::printf("[figure] true tip at one point from 10 orientations: spread %.4f mm with the new "
-              "tool, %.4f mm with the true tool\n",
-              spread(with_estimate), spread(with_truth));
+  std::printf(
+      "[figure] true tip at one point from 10 orientations: spread %.4f mm with the new "
+      "tool, %.4f mm with the true tool\n",
+      spread(with_estimate), spread(with_truth));
   EXPECT_LE(spread(with_estimate) - spread(with_truth), 0.1);
 
   // A tool crash bends the tool by a further 0.3 mm: the re-check measures it.
@@ -481,14 +484,17 @@ TEST_F(ToolCalibrationTest, DefaultErrorsKeepTheTipOnOnePointAndTheRecheckSeesAC
   crash.mutable_tip_offset_mm()->set_y_mm(0.3 * std::sin(0.7));
   cell::v1::CrashToolResponse crashed;
   ASSERT_TRUE(sim_stub_->CrashTool(&crash_context, crash, &crashed).ok());
-  const Eigen::Vector3d off =
-      mock_->Truth().T_wrist_tool().translation() - tool.translation();
+  // The drift the re-check is to measure is what moved since the calibration: the crash.
+  const Eigen::Vector3d moved = FromWire(crashed.true_wrist_tool_pose()).translation() -
+                                FromWire(crashed.previous_true_wrist_tool_pose()).translation();
+  const Eigen::Vector3d off = mock_->Truth().T_wrist_tool().translation() - tool.translation();
   const auto verify = Verify(cell::v1::CALIBRATION_KIND_TOOL);
-  std::printf("[figure] tool re-check after a 0.3 mm crash: true drift %.4f mm, measured %.4f mm "
-              "(%s)\n",
-              off.norm(), verify.drift_mm(), verify.summary().c_str());
+  std::printf(
+      "[figure] tool re-check after a crash of %.4f mm: measured %.4f mm (the new tool "
+      "is now %.4f mm from the true one) (%s)\n",
+      moved.norm(), verify.drift_mm(), off.norm(), verify.summary().c_str());
   EXPECT_FALSE(verify.holds());
-  EXPECT_NEAR(verify.drift_mm(), off.norm(), 0.05);
+  EXPECT_NEAR(verify.drift_mm(), moved.norm(), 0.05);
 }
 
 TEST_F(ToolCalibrationTest, ToolOutOfOneCameraEndsWithTheReason) {

@@ -68,11 +68,11 @@ struct BallMatchingSettings {
   /// [rad] Two sweeps count as distinct orientations when their flange orientations differ by
   /// more than this.
   double distinct_orientation_rad = 0.05;
-  double max_sweep_rms_mm = 0.1;         ///< [mm] A sweep's sphere-fit RMS above this: rejected.
+  double max_sweep_rms_mm = 0.1;  ///< [mm] A sweep's sphere-fit RMS above this: rejected.
   /// [mm] Gate on the translation system's worst residual. The arm's own error changes by a few
   /// tenths of a millimetre between the orientations; a sweep further off is bad data.
   double max_centre_residual_mm = 0.6;
-  double max_condition_number = 200.0;   ///< Gate on both least-squares systems.
+  double max_condition_number = 200.0;  ///< Gate on both least-squares systems.
 };
 
 /// How one sweep was used.

@@ -33,7 +33,7 @@ struct ToolTipFitResult {
   double failure_figure = 0.0;
   double failure_limit = 0.0;
 
-  Eigen::Vector3d tip_wrist_mm = Eigen::Vector3d::Zero();  ///< The tip in the flange frame.
+  Eigen::Vector3d tip_wrist_mm = Eigen::Vector3d::Zero();   ///< The tip in the flange frame.
   Eigen::Vector3d point_base_mm = Eigen::Vector3d::Zero();  ///< Where the poses put it.
   /// Per pose: |R_i t + o_i - P| [mm].
   std::vector<double> residuals_mm;

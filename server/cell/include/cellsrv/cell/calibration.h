@@ -55,12 +55,12 @@ struct LaserCalibrationRequest {
   std::optional<double> ball_diameter_mm;         ///< Unset: CalibrationSetup's.
   /// Where the iteration starts; unset: CalibrationSetup::laser_drawing.
   std::optional<Pose> initial_T_wrist_laser;
-  int field_positions = 5;                        ///< 3 to 9.
-  int orientations = 9;                           ///< 3 to 16, the reference included.
-  double max_tilt_rad = DegToRad(15.0);           ///< (0, 45 deg].
-  double sweep_speed_mm_per_s = 10.0;             ///< [1, 50].
-  double scanner_rate_hz = 500.0;                 ///< [50, the scanner's maximum].
-  bool keep_current = false;                      ///< Store without activating.
+  int field_positions = 5;               ///< 3 to 9.
+  int orientations = 9;                  ///< 3 to 16, the reference included.
+  double max_tilt_rad = DegToRad(15.0);  ///< (0, 45 deg].
+  double sweep_speed_mm_per_s = 10.0;    ///< [1, 50].
+  double scanner_rate_hz = 500.0;        ///< [50, the scanner's maximum].
+  bool keep_current = false;             ///< Store without activating.
 };
 
 /// One sweep as made: its data (for re-solving in an evaluation) and its place in the scanner's
@@ -92,9 +92,9 @@ struct ToolCalibrationRequest {
   std::optional<Eigen::Vector3d> station_mm;  ///< Unset: CalibrationSetup's.
   /// The first estimate of the tip; unset: CalibrationSetup::tool_drawing.
   std::optional<Pose> initial_T_wrist_tool;
-  int small_rotations = 4;                    ///< 3 to 12.
-  double small_rotation_rad = DegToRad(5.0);  ///< [1, 10 deg].
-  int large_rotations = 8;                    ///< 3 to 24.
+  int small_rotations = 4;                     ///< 3 to 12.
+  double small_rotation_rad = DegToRad(5.0);   ///< [1, 10 deg].
+  int large_rotations = 8;                     ///< 3 to 24.
   double large_rotation_rad = DegToRad(30.0);  ///< [10, 45 deg].
   double servo_tolerance_px = 0.1;             ///< [0.02, 2].
   bool keep_current = false;                   ///< Store without activating or SetTool.

@@ -281,20 +281,18 @@ class Cell {
   // One laser sweep: approach `start`, settle, then a linear move to `end` with the scanner
   // free-running at `rate_hz`; every paired profile with its latched flange pose.
   LaserSweepRecord SweepLaser(OperationContext& context, const Eigen::Isometry3d& start,
-                              const Eigen::Isometry3d& end, double speed_mm_per_s,
-                              double rate_hz, const std::string& stage);
+                              const Eigen::Isometry3d& end, double speed_mm_per_s, double rate_hz,
+                              const std::string& stage);
   // The calibration id a procedure will store: `requested` checked (kInvalidArgument naming
   // `calibration_id`, kAlreadyExists), or a new "{prefix}-YYYYMMDD-HHMMSS[-N]".
   std::string NewCalibrationId(const std::string& prefix, const std::string& requested);
   // Stores a procedure's calibration (active unless keep_current) and, for an active tool
   // calibration, sets the controller's tool.
-  storage::Calibration StoreCalibration(const storage::Calibration& calibration,
-                                        bool keep_current);
+  storage::Calibration StoreCalibration(const storage::Calibration& calibration, bool keep_current);
   // The tool calibration's camera servo on the held robot and tool cameras.
   ToolServo MakeToolServo(OperationContext& context);
   VerifyCalibrationResult VerifyLaser(OperationContext& context,
-                                      const storage::Calibration& calibration,
-                                      double tolerance_mm);
+                                      const storage::Calibration& calibration, double tolerance_mm);
   VerifyCalibrationResult VerifyTool(OperationContext& context,
                                      const storage::Calibration& calibration, double tolerance_mm);
 
