@@ -2,9 +2,9 @@
 
 #include <cmath>
 #include <iostream>
-#include <utility>
 #include <limits>
 #include <stdexcept>
+#include <utility>
 
 #include <fmt/format.h>
 #include <toml++/toml.h>
@@ -49,7 +49,8 @@ Eigen::Vector3d ReadVector(const toml::table& table, const std::string& path,
   for (int i = 0; i < 3; ++i) {
     const auto x = (*array)[static_cast<std::size_t>(i)].value<double>();
     if (!x || !std::isfinite(*x)) {
-      throw std::runtime_error(fmt::format("{}: '{}' must be an array of 3 finite numbers", path, key));
+      throw std::runtime_error(
+          fmt::format("{}: '{}' must be an array of 3 finite numbers", path, key));
     }
     v(i) = *x;
   }
@@ -78,10 +79,10 @@ Pose ReadDrawing(const toml::table& table, const std::string& path, const Pose& 
 }
 
 void ReadCalibration(const toml::table& table, const std::string& path, CalibrationSetup& setup) {
-  RequireKnown(table, path,
-               {"ball_center_mm", "ball_diameter_mm", "tool_station_mm", "table_height_mm",
-                "tool_camera_a", "tool_camera_b", "overhead_camera", "laser_drawing",
-                "tool_drawing"});
+  RequireKnown(
+      table, path,
+      {"ball_center_mm", "ball_diameter_mm", "tool_station_mm", "table_height_mm", "tool_camera_a",
+       "tool_camera_b", "overhead_camera", "laser_drawing", "tool_drawing"});
   setup.ball_center_mm = ReadVector(table, path, "ball_center_mm", setup.ball_center_mm);
   setup.tool_station_mm = ReadVector(table, path, "tool_station_mm", setup.tool_station_mm);
   for (const auto& [key, out] : {std::pair{"ball_diameter_mm", &setup.ball_diameter_mm},
@@ -95,8 +96,8 @@ void ReadCalibration(const toml::table& table, const std::string& path, Calibrat
     }
   }
   if (!(setup.ball_diameter_mm >= 5.0 && setup.ball_diameter_mm <= 100.0)) {
-    throw std::runtime_error(fmt::format("{}.ball_diameter_mm: must be 5 to 100, got {}", path,
-                                         setup.ball_diameter_mm));
+    throw std::runtime_error(
+        fmt::format("{}.ball_diameter_mm: must be 5 to 100, got {}", path, setup.ball_diameter_mm));
   }
   Read(table, path, "tool_camera_a", setup.tool_camera_a);
   Read(table, path, "tool_camera_b", setup.tool_camera_b);
@@ -105,7 +106,8 @@ void ReadCalibration(const toml::table& table, const std::string& path, Calibrat
                                  std::pair{"tool_drawing", &setup.tool_drawing}}) {
     if (const toml::node* node = table.get(key)) {
       const toml::table* sub = node->as_table();
-      if (sub == nullptr) throw std::runtime_error(fmt::format("{}.{}: must be a table", path, key));
+      if (sub == nullptr)
+        throw std::runtime_error(fmt::format("{}.{}: must be a table", path, key));
       *out = ReadDrawing(*sub, path + "." + key, *out);
     }
   }
@@ -132,11 +134,17 @@ void LoadConfigFile(const std::string& path, ServerConfig& config) {
     throw std::runtime_error(fmt::format("{}:{}:{}: {}", path, e.source().begin.line,
                                          e.source().begin.column, e.description()));
   }
-  static const char* kKnown[] = {
-      "listen_address",      "data_dir",          "cell_kind",
-      "log_level",           "shutdown_drain_ms", "ready_file",
-      "mock_cell_config",    "lease_timeout_ms",  "allow_detached_operations",
-      "scan_pose_timeout_ms", "calibration"};
+  static const char* kKnown[] = {"listen_address",
+                                 "data_dir",
+                                 "cell_kind",
+                                 "log_level",
+                                 "shutdown_drain_ms",
+                                 "ready_file",
+                                 "mock_cell_config",
+                                 "lease_timeout_ms",
+                                 "allow_detached_operations",
+                                 "scan_pose_timeout_ms",
+                                 "calibration"};
   for (const auto& [key, value] : table) {
     bool known = false;
     for (const char* k : kKnown) known = known || key.str() == k;
