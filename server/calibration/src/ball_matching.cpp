@@ -110,8 +110,8 @@ void FitSweeps(const std::vector<BallSweep>& sweeps, const std::vector<std::size
   }
 }
 
-BallMatchingResult Fail(BallMatchingResult result, std::string reason, std::string message,
-                        double figure, double limit) {
+BallMatchingResult& Fail(BallMatchingResult& result, std::string reason, std::string message,
+                         double figure, double limit) {
   result.ok = false;
   result.failure_reason = std::move(reason);
   result.failure_message = std::move(message);
@@ -216,13 +216,12 @@ std::optional<Eigen::Isometry3d> SolveOrientationStage(
     }
     FitSweeps(sweeps, orientation, X, iteration_settings, true, final_band, result.sweeps);
     const std::vector<std::size_t> used = Used(result.sweeps, orientation);
-    const int k = static_cast<int>(used.size());
+    const Eigen::Index k = static_cast<Eigen::Index>(used.size());
     if (k < settings.min_orientation_sweeps) {
-      result = Fail(std::move(result), "TOO_FEW_VALID_SWEEPS",
-                    "only " + std::to_string(k) +
-                        " valid sweeps at the reference orientation, fewer than " +
-                        std::to_string(settings.min_orientation_sweeps),
-                    k, settings.min_orientation_sweeps);
+      Fail(result, "TOO_FEW_VALID_SWEEPS",
+           "only " + std::to_string(k) + " valid sweeps at the reference orientation, fewer than " +
+               std::to_string(settings.min_orientation_sweeps),
+           static_cast<double>(k), settings.min_orientation_sweeps);
       return std::nullopt;
     }
     const Eigen::Matrix3d Rt = R_reference->transpose();
@@ -232,11 +231,11 @@ std::optional<Eigen::Isometry3d> SolveOrientationStage(
       q_mean += Rt * result.sweeps[i].sphere.centre_mm;
       w_mean += Rt * result.sweeps[i].T_base_wrist_at_centre.translation();
     }
-    q_mean /= k;
-    w_mean /= k;
+    q_mean /= static_cast<double>(k);
+    w_mean /= static_cast<double>(k);
     Eigen::MatrixXd B(3 * k, 3);
     Eigen::VectorXd rhs(3 * k);
-    for (int j = 0; j < k; ++j) {
+    for (Eigen::Index j = 0; j < k; ++j) {
       const SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
       B.block<3, 3>(3 * j, 0) = Skew(Rt * fit.T_base_wrist_at_centre.translation() - w_mean);
       rhs.segment<3>(3 * j) = Rt * fit.sphere.centre_mm - q_mean;
@@ -244,16 +243,16 @@ std::optional<Eigen::Isometry3d> SolveOrientationStage(
     const Eigen::JacobiSVD<Eigen::MatrixXd> svd(B, Eigen::ComputeThinU | Eigen::ComputeThinV);
     result.orientation_condition_number = ConditionNumber(svd);
     if (!(result.orientation_condition_number <= settings.max_condition_number)) {
-      result = Fail(std::move(result), "ILL_CONDITIONED",
-                    "the reference-orientation sweeps do not span the field of view: the "
-                    "orientation system's condition number is above its limit",
-                    result.orientation_condition_number, settings.max_condition_number);
+      Fail(result, "ILL_CONDITIONED",
+           "the reference-orientation sweeps do not span the field of view: the "
+           "orientation system's condition number is above its limit",
+           result.orientation_condition_number, settings.max_condition_number);
       return std::nullopt;
     }
     const Eigen::Vector3d e = svd.solve(rhs);
     // The sweeps' residual spread gives the correction's uncertainty (3 of the 3k equations
     // go to the mean, 3 to the correction).
-    const double dof = std::max(1, 3 * k - 6);
+    const double dof = static_cast<double>(std::max<Eigen::Index>(1, 3 * k - 6));
     const double sigma2 = (B * e - rhs).squaredNorm() / dof;
     rotation_covariance = sigma2 * (B.transpose() * B).inverse();
     // The error rotation M = exp([e]x) maps the true orientation to the estimate.
@@ -271,10 +270,10 @@ std::optional<Eigen::Isometry3d> SolveOrientationStage(
     }
   }
   if (!result.orientation_converged) {
-    result = Fail(std::move(result), "ORIENTATION_NOT_CONVERGED",
-                  "the plane's orientation did not converge: its last correction [rad] is above "
-                  "the tolerance",
-                  result.orientation_last_step_rad, settings.orientation_tolerance_rad);
+    Fail(result, "ORIENTATION_NOT_CONVERGED",
+         "the plane's orientation did not converge: its last correction [rad] is above "
+         "the tolerance",
+         result.orientation_last_step_rad, settings.orientation_tolerance_rad);
     return std::nullopt;
   }
   return X;
@@ -324,16 +323,16 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
   }
   result.distinct_orientations = static_cast<int>(distinct.size());
   if (result.distinct_orientations < settings.min_translation_orientations) {
-    return Fail(std::move(result), "TOO_FEW_ORIENTATIONS",
+    return Fail(result, "TOO_FEW_ORIENTATIONS",
                 "only " + std::to_string(result.distinct_orientations) +
                     " distinct flange orientations among the valid sweeps, fewer than " +
                     std::to_string(settings.min_translation_orientations),
                 result.distinct_orientations, settings.min_translation_orientations);
   }
-  const int n = static_cast<int>(used.size());
+  const Eigen::Index n = static_cast<Eigen::Index>(used.size());
   Eigen::MatrixXd A(3 * n, 6);
   Eigen::VectorXd b(3 * n);
-  for (int j = 0; j < n; ++j) {
+  for (Eigen::Index j = 0; j < n; ++j) {
     const SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
     A.block<3, 3>(3 * j, 0) = Eigen::Matrix3d::Identity();
     A.block<3, 3>(3 * j, 3) = -fit.T_base_wrist_at_centre.rotation();
@@ -342,7 +341,7 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
   const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeThinU | Eigen::ComputeThinV);
   result.translation_condition_number = ConditionNumber(svd);
   if (!(result.translation_condition_number <= settings.max_condition_number)) {
-    return Fail(std::move(result), "ILL_CONDITIONED",
+    return Fail(result, "ILL_CONDITIONED",
                 "the sweeps' flange orientations do not determine the translation: the "
                 "translation system's condition number is above its limit",
                 result.translation_condition_number, settings.max_condition_number);
@@ -354,27 +353,27 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
 
   const Eigen::VectorXd r = A * x - b;
   double sphere_sq = 0.0;
-  for (int j = 0; j < n; ++j) {
+  for (Eigen::Index j = 0; j < n; ++j) {
     SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
     fit.centre_residual_mm = r.segment<3>(3 * j).norm();
     result.max_centre_residual_mm = std::max(result.max_centre_residual_mm, fit.centre_residual_mm);
     sphere_sq += fit.sphere.rms_residual_mm * fit.sphere.rms_residual_mm;
     result.inliers += fit.sphere.inliers;
   }
-  result.rms_centre_residual_mm = std::sqrt(r.squaredNorm() / n);
-  result.rms_sphere_residual_mm = std::sqrt(sphere_sq / n);
-  const double sigma2 = r.squaredNorm() / std::max(1, 3 * n - 6);
+  result.rms_centre_residual_mm = std::sqrt(r.squaredNorm() / static_cast<double>(n));
+  result.rms_sphere_residual_mm = std::sqrt(sphere_sq / static_cast<double>(n));
+  const double sigma2 = r.squaredNorm() / static_cast<double>(std::max<Eigen::Index>(1, 3 * n - 6));
   const Eigen::Matrix<double, 6, 6> translation_covariance = sigma2 * (A.transpose() * A).inverse();
   // The orientation is not exact either: a remaining rotation error d turns the ball centre's
   // lever v (the centre in the flange frame, from the laser's origin) and so moves every centre
   // like a translation change v x d, which the translation absorbs without a residual.
   Eigen::Vector3d lever = Eigen::Vector3d::Zero();
-  for (int j = 0; j < n; ++j) {
+  for (Eigen::Index j = 0; j < n; ++j) {
     const SweepFit& fit = result.sweeps[used[static_cast<std::size_t>(j)]];
     lever += fit.T_base_wrist_at_centre.rotation().transpose() *
              (fit.sphere.centre_mm - fit.T_base_wrist_at_centre.translation());
   }
-  const Eigen::Matrix3d S = Skew(lever / n);
+  const Eigen::Matrix3d S = Skew(lever / static_cast<double>(n));
   result.covariance.setZero();
   result.covariance.block<3, 3>(0, 0) =
       translation_covariance.block<3, 3>(3, 3) + S * rotation_covariance * S.transpose();
@@ -382,7 +381,7 @@ BallMatchingResult SolveBallMatching(const std::vector<BallSweep>& sweeps,
   result.covariance.block<3, 3>(3, 0) = (S * rotation_covariance).transpose();
   result.covariance.block<3, 3>(3, 3) = rotation_covariance;
   if (result.max_centre_residual_mm > settings.max_centre_residual_mm) {
-    return Fail(std::move(result), "RESIDUAL_TOO_LARGE",
+    return Fail(result, "RESIDUAL_TOO_LARGE",
                 "a sweep's ball centre is off the solved mounting by more than the limit [mm]",
                 result.max_centre_residual_mm, settings.max_centre_residual_mm);
   }

@@ -18,7 +18,7 @@ ToolTipFitResult FitToolTip(const std::vector<Eigen::Isometry3d>& T_base_wrist,
         std::to_string(settings.min_poses));
   }
   ToolTipFitResult result;
-  const int n = static_cast<int>(T_base_wrist.size());
+  const Eigen::Index n = static_cast<Eigen::Index>(T_base_wrist.size());
   const auto fail = [&](const char* reason, const std::string& message, double figure,
                         double limit) {
     result.ok = false;
@@ -37,7 +37,7 @@ ToolTipFitResult FitToolTip(const std::vector<Eigen::Isometry3d>& T_base_wrist,
   // [R_i  -I] [t; P] = -o_i
   Eigen::MatrixXd A(3 * n, 6);
   Eigen::VectorXd b(3 * n);
-  for (int i = 0; i < n; ++i) {
+  for (Eigen::Index i = 0; i < n; ++i) {
     A.block<3, 3>(3 * i, 0) = T_base_wrist[static_cast<std::size_t>(i)].rotation();
     A.block<3, 3>(3 * i, 3) = -Eigen::Matrix3d::Identity();
     b.segment<3>(3 * i) = -T_base_wrist[static_cast<std::size_t>(i)].translation();
@@ -55,13 +55,13 @@ ToolTipFitResult FitToolTip(const std::vector<Eigen::Isometry3d>& T_base_wrist,
   result.tip_wrist_mm = x.head<3>();
   result.point_base_mm = x.tail<3>();
   const Eigen::VectorXd r = A * x - b;
-  for (int i = 0; i < n; ++i) {
+  for (Eigen::Index i = 0; i < n; ++i) {
     const double e = r.segment<3>(3 * i).norm();
     result.residuals_mm.push_back(e);
     result.max_residual_mm = std::max(result.max_residual_mm, e);
   }
-  result.rms_residual_mm = std::sqrt(r.squaredNorm() / n);
-  const double sigma2 = r.squaredNorm() / std::max(1, 3 * n - 6);
+  result.rms_residual_mm = std::sqrt(r.squaredNorm() / static_cast<double>(n));
+  const double sigma2 = r.squaredNorm() / static_cast<double>(std::max<Eigen::Index>(1, 3 * n - 6));
   result.tip_covariance = (sigma2 * (A.transpose() * A).inverse()).block<3, 3>(0, 0);
   if (result.rms_residual_mm > settings.max_rms_residual_mm) {
     return fail("RESIDUAL_TOO_LARGE",

@@ -82,7 +82,7 @@ class ToolServo {
   // Both detections; FAILED_PRECONDITION TIP_NOT_FOUND naming the camera when one fails.
   Pixels Detect() {
     Pixels p;
-    int k = 0;
+    Eigen::Index k = 0;
     for (Camera* camera : {&a_, &b_}) {
       const std::string& id = camera == &a_ ? id_a_ : id_b_;
       const CameraFrame frame = camera->Grab();
@@ -224,6 +224,8 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
   };
   std::vector<Eigen::Matrix3d> coarse;
   std::vector<Eigen::Matrix3d> fine;
+  coarse.reserve(static_cast<std::size_t>(request.small_rotations));
+  fine.reserve(static_cast<std::size_t>(request.large_rotations));
   for (int k = 0; k < request.small_rotations; ++k) {
     coarse.push_back(rotation(360.0 * k / request.small_rotations, request.small_rotation_rad) *
                      R_ref);
