@@ -106,8 +106,9 @@ void ReadCalibration(const toml::table& table, const std::string& path, Calibrat
                                  std::pair{"tool_drawing", &setup.tool_drawing}}) {
     if (const toml::node* node = table.get(key)) {
       const toml::table* sub = node->as_table();
-      if (sub == nullptr)
+      if (sub == nullptr) {
         throw std::runtime_error(fmt::format("{}.{}: must be a table", path, key));
+      }
       *out = ReadDrawing(*sub, path + "." + key, *out);
     }
   }
