@@ -6,7 +6,9 @@
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
+#include <cstdio>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <mutex>
 #include <thread>
@@ -29,22 +31,26 @@ extern "C" void OnInterrupt(int) { g_interrupted = true; }
 
 // While alive, SIGINT and SIGTERM set a flag instead of ending the process, so that a command
 // that runs until interrupted (lease hold, scanner record) can end cleanly: release the lease,
-// close its file. With a context, the flag also cancels that call.
+// close its file. With `on_interrupt`, a thread of the guard calls it once at the first signal
+// (to cancel a call or an operation) and gives the signals back their previous handling, so
+// that a second Ctrl-C ends the process as usual.
 class InterruptGuard {
  public:
-  explicit InterruptGuard(grpc::ClientContext* context = nullptr) {
+  explicit InterruptGuard(std::function<void()> on_interrupt = nullptr) {
     g_interrupted = false;
     struct sigaction action = {};
     action.sa_handler = OnInterrupt;
     sigemptyset(&action.sa_mask);
     sigaction(SIGINT, &action, &old_int_);
     sigaction(SIGTERM, &action, &old_term_);
-    if (context != nullptr) {
-      watcher_ = std::thread([this, context] {
+    if (on_interrupt) {
+      watcher_ = std::thread([this, on_interrupt = std::move(on_interrupt)] {
         std::unique_lock lock(mutex_);
         while (!done_) {
           if (g_interrupted) {
-            context->TryCancel();
+            RestoreSignals();
+            lock.unlock();
+            on_interrupt();
             return;
           }
           stop_.wait_for(lock, milliseconds(20));
@@ -59,8 +65,7 @@ class InterruptGuard {
     }
     stop_.notify_all();
     if (watcher_.joinable()) watcher_.join();
-    sigaction(SIGINT, &old_int_, nullptr);
-    sigaction(SIGTERM, &old_term_, nullptr);
+    RestoreSignals();
   }
   InterruptGuard(const InterruptGuard&) = delete;
   InterruptGuard& operator=(const InterruptGuard&) = delete;
@@ -68,6 +73,11 @@ class InterruptGuard {
   bool interrupted() const { return g_interrupted; }
 
  private:
+  void RestoreSignals() {
+    sigaction(SIGINT, &old_int_, nullptr);
+    sigaction(SIGTERM, &old_term_, nullptr);
+  }
+
   struct sigaction old_int_ = {};
   struct sigaction old_term_ = {};
   std::mutex mutex_;
@@ -97,6 +107,7 @@ Client::Client(const Options& options)
       sensor_(v1::SensorService::NewStub(channel_)),
       ops_(v1::OperationsService::NewStub(channel_)),
       sim_(v1::SimService::NewStub(channel_)),
+      calibration_(v1::CalibrationService::NewStub(channel_)),
       health_(grpc::health::v1::Health::NewStub(channel_)) {
   if (options_.client_name.empty()) options_.client_name = DefaultClientName();
 }
@@ -105,24 +116,6 @@ void Client::Deadline(grpc::ClientContext& context, double extra_s) const {
   context.set_deadline(
       std::chrono::system_clock::now() +
       milliseconds(static_cast<long>(std::lround((options_.timeout_s + extra_s) * 1000.0))));
-}
-
-template <typename Stub, typename Request, typename Response, typename Print>
-int Client::Call(Stub& stub,
-                 grpc::Status (Stub::*method)(grpc::ClientContext*, const Request&, Response*),
-                 const Request& request, Print print, const CommandLease* lease) {
-  grpc::ClientContext context;
-  Deadline(context);
-  if (lease != nullptr) lease->Attach(context);
-  Response response;
-  const auto status = (stub.*method)(&context, request, &response);
-  if (!status.ok()) return Fail(status);
-  if (options_.json) {
-    PrintJson(response);
-  } else {
-    print(response);
-  }
-  return kExitOk;
 }
 
 int Client::WithLease(const std::function<int(const CommandLease&)>& command) {
@@ -151,28 +144,41 @@ int Client::Show(const v1::Operation& op) {
   return op.has_error() ? Fail(op.error()) : kExitOk;
 }
 
-int Client::Follow(const std::string& name, v1::Operation& last) {
+int Client::Await(const std::string& name, v1::Operation& last) {
   grpc::ClientContext context;
   v1::WatchOperationRequest request;
   request.set_name(name);
   auto reader = ops_->WatchOperation(&context, request);
+  // Ctrl-C asks the server to cancel the operation; the watch then sees it end CANCELLED (the
+  // lease is released only after that, by the caller).
+  InterruptGuard interrupt([this, &name] {
+    // On a terminal, below the progress line.
+    std::cerr << (isatty(fileno(stderr)) != 0 ? "\n" : "") << "cellctl: cancelling " << name
+              << " (Ctrl-C again to quit at once)\n";
+    grpc::ClientContext cancel_context;
+    Deadline(cancel_context);
+    v1::CancelOperationRequest cancel;
+    cancel.set_name(name);
+    v1::CancelOperationResponse response;
+    if (const auto status = ops_->CancelOperation(&cancel_context, cancel, &response);
+        !status.ok()) {
+      Fail(status);
+    }
+  });
+  std::optional<ProgressPrinter> progress;
+  if (!options_.json) progress.emplace(std::cout);
   v1::WatchOperationResponse message;
-  std::string stage;
-  int decile = -1;
   while (reader->Read(&message)) {
     last = message.operation();
-    if (options_.json) continue;
-    // A line per stage and per 10 %: a move reports progress every controller cycle.
-    const int d = static_cast<int>(std::floor(last.metadata().progress_percent() / 10.0));
-    if (last.metadata().stage() != stage || d != decile) {
-      stage = last.metadata().stage();
-      decile = d;
-      std::cout << stage << " " << std::lround(last.metadata().progress_percent()) << "%\n"
-                << std::flush;
-    }
+    if (progress) progress->Update(last.metadata());
   }
+  if (progress) progress->Finish();
   const auto status = reader->Finish();
-  if (!status.ok()) return Fail(status);
+  return status.ok() ? kExitOk : Fail(status);
+}
+
+int Client::Follow(const std::string& name, v1::Operation& last) {
+  if (const int code = Await(name, last); code != kExitOk) return code;
   return Show(last);
 }
 
@@ -604,7 +610,7 @@ int Client::ScannerRecord(const std::string& path, std::int64_t count, ScanForma
   if (!OpenOutput(path, file)) return Complain("cannot write " + path, kExitServerError);
   ScanWriter writer(file, format);
   grpc::ClientContext context;
-  InterruptGuard interrupt(&context);
+  InterruptGuard interrupt([&context] { context.TryCancel(); });
   v1::StreamScanRequest request;
   request.set_max_messages(count);
   auto reader = sensor_->StreamScan(&context, request);

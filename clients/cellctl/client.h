@@ -2,7 +2,9 @@
 
 // cellctl's commands: one method per command line, each returning the process exit status
 // (output.h). Commands that move the robot or change a device run holding the control lease
-// (WithLease) for their whole duration; reads never take it.
+// (WithLease) for their whole duration; reads never take it. Commands that wait for an
+// operation show its progress and cancel it on Ctrl-C. The calibration commands are in
+// calibrate.cpp.
 
 #include <chrono>
 #include <cstdint>
@@ -13,6 +15,7 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "cell/v1/calibration_service.grpc.pb.h"
 #include "cell/v1/cell_service.grpc.pb.h"
 #include "cell/v1/operations_service.grpc.pb.h"
 #include "cell/v1/robot_service.grpc.pb.h"
@@ -96,6 +99,21 @@ class Client {
                   bool detach);
   int CameraSnapshot(const std::string& id, const std::string& out);
 
+  // --- calibration (calibrate.cpp)
+  /// The procedure's operation, started and followed under the lease (`detach`ed if asked),
+  /// then its quality report (or, with --json, its result message).
+  int CalibrateLaser(const cell::v1::CalibrateLaserRequest& request, bool detach);
+  int CalibrateTool(const cell::v1::CalibrateToolRequest& request, bool detach);
+  int CalibrateOverhead(const cell::v1::CalibrateOverheadCameraRequest& request, bool detach);
+  /// The re-check under the lease; exit status 1 when the calibration no longer holds.
+  int VerifyCalibration(const cell::v1::VerifyCalibrationRequest& request, bool detach);
+  /// Every page, oldest first; `kind` UNSPECIFIED lists all.
+  int CalibrationList(cell::v1::CalibrationKind kind);
+  int CalibrationShow(const std::string& name);
+  /// Under the lease when it is a tool calibration (it sets the controller's tool).
+  int CalibrationActivate(const std::string& name);
+  int CalibrationDelete(const std::string& name);
+
   // --- the mock cell
   int SimTruth();
   int SimFault(const cell::v1::InjectRobotFaultRequest& request);
@@ -119,9 +137,21 @@ class Client {
            grpc::Status (Stub::*method)(grpc::ClientContext*, const Request&, Response*),
            const Request& request, Print print, const CommandLease* lease = nullptr);
 
-  // Watches an operation to its end, printing progress (text mode), then the outcome. Returns
-  // the final operation in `last`; exit status 1 if it failed.
+  // Watches an operation to its end, showing its progress (text mode, ProgressPrinter); Ctrl-C
+  // (SIGINT, SIGTERM) asks the server to cancel it and the watch goes on until it ends. Returns
+  // the final operation in `last`, and a non-zero exit status (printed) only when the watch
+  // itself failed: whether the operation did is in `last`.
+  int Await(const std::string& name, cell::v1::Operation& last);
+  // Await, then the outcome (Show); exit status 1 if the operation failed.
   int Follow(const std::string& name, cell::v1::Operation& last);
+  // A calibration procedure (calibrate.cpp): `start` under the lease, Await its operation, then
+  // its failure (Show, exit 1) or its `Result` message as JSON or with `print`.
+  template <typename Request, typename Response>
+  using CalibrationStart = grpc::Status (cell::v1::CalibrationService::Stub::*)(
+      grpc::ClientContext*, const Request&, Response*);
+  template <typename Result, typename Request, typename Response, typename Print>
+  int RunCalibration(CalibrationStart<Request, Response> start, const Request& request, bool detach,
+                     Print print);
   int Show(const cell::v1::Operation& op);
 
   Options options_;
@@ -131,7 +161,26 @@ class Client {
   std::unique_ptr<cell::v1::SensorService::Stub> sensor_;
   std::unique_ptr<cell::v1::OperationsService::Stub> ops_;
   std::unique_ptr<cell::v1::SimService::Stub> sim_;
+  std::unique_ptr<cell::v1::CalibrationService::Stub> calibration_;
   std::unique_ptr<grpc::health::v1::Health::Stub> health_;
 };
+
+template <typename Stub, typename Request, typename Response, typename Print>
+int Client::Call(Stub& stub,
+                 grpc::Status (Stub::*method)(grpc::ClientContext*, const Request&, Response*),
+                 const Request& request, Print print, const CommandLease* lease) {
+  grpc::ClientContext context;
+  Deadline(context);
+  if (lease != nullptr) lease->Attach(context);
+  Response response;
+  const auto status = (stub.*method)(&context, request, &response);
+  if (!status.ok()) return Fail(status);
+  if (options_.json) {
+    PrintJson(response);
+  } else {
+    print(response);
+  }
+  return kExitOk;
+}
 
 }  // namespace cellctl

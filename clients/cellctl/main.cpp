@@ -22,12 +22,32 @@
 //             scanner record --out FILE [--count N] [--format csv|jsonl] |
 //             scanner scan --to X,Y,Z,QW,QX,QY,QZ [--speed-mm-per-s V] [--rate-hz N]
 //                          [--out FILE [--format csv|jsonl]] [--detach] |
-//             camera snapshot --id ID --out FILE.png
+//             camera snapshot --id ID --out FILE.png |
+//             calibrate laser [--id ID] [--name NAME] [--ball-center-mm X,Y,Z]
+//                             [--ball-diameter-mm D] [--field-positions N] [--orientations N]
+//                             [--max-tilt-deg D] [--sweep-speed-mm-per-s V]
+//                             [--scanner-rate-hz R] [--keep-current] [--detach] |
+//             calibrate tool [--id ID] [--name NAME] [--station-mm X,Y,Z] [--small-rotations N]
+//                            [--small-rotation-deg D] [--large-rotations N]
+//                            [--large-rotation-deg D] [--servo-tolerance-px P] [--keep-current]
+//                            [--detach] |
+//             calibrate overhead [--id ID] [--name NAME] [--keep-current] [--detach] |
+//             calibrate verify [NAME | --kind laser|tool] [--tolerance-mm T] [--detach] |
+//             calibration list [--kind laser|tool|overhead] | calibration show NAME |
+//             calibration activate NAME | calibration delete NAME
 //
 // Commands that move the robot or change a device (robot move, jog, reset, tool; scanner start,
-// stop, trigger, scan) take the cell's control lease for as long as they run, named by
-// --client-name (default cellctl@<hostname>), or use the lease given with --lease-id (e.g. one
-// that `cellctl lease hold` keeps). robot stop never needs it.
+// stop, trigger, scan; calibrate; calibration activate of a tool calibration) take the cell's
+// control lease for as long as they run, named by --client-name (default cellctl@<hostname>),
+// or use the lease given with --lease-id (e.g. one that `cellctl lease hold` keeps). robot stop
+// never needs it.
+//
+// Commands that wait for an operation (robot move, scanner scan, calibrate) show its progress:
+// one line redrawn in place on a terminal, a line per stage and per 10 % otherwise. Ctrl-C asks
+// the server to cancel the operation and waits for it to end (a second Ctrl-C quits at once).
+// calibrate ends with the calibration's quality report (with --json: the result message);
+// calibrate verify exits 1 when the calibration no longer holds. Calibration NAMEs are
+// "calibrations/{id}" or just the id.
 //
 // Exit status: 0 on success, 1 when the server answered with an error (printed to stderr as
 // "cellctl: CODE: message (reason R, field F)"), 2 on bad usage, 3 when the server cannot be
@@ -42,6 +62,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "calibrate.h"
 #include "client.h"
 #include "output.h"
 
@@ -61,6 +82,19 @@ bool ParsePose(const std::string& option, const std::string& text, v1::Pose* pos
     return false;
   }
   cellctl::SetPose(v, pose);
+  return true;
+}
+
+// Parses a position option's "X,Y,Z" [mm]; false after printing the usage error.
+bool ParseVector(const std::string& option, const std::string& text, v1::Vector3Mm* v) {
+  std::vector<double> xyz;
+  if (!cellctl::ParseNumbers(text, 3, xyz)) {
+    Usage(option + " needs 3 numbers: X,Y,Z (mm)");
+    return false;
+  }
+  v->set_x_mm(xyz[0]);
+  v->set_y_mm(xyz[1]);
+  v->set_z_mm(xyz[2]);
   return true;
 }
 
@@ -262,6 +296,81 @@ static int Run(int argc, char** argv) {
   camera_snapshot->add_option("--id", camera_id, "camera id (see info)")->required();
   camera_snapshot->add_option("--out", camera_out, "PNG file to write")->required();
 
+  // Calibration. The server checks the ranges (INVALID_ARGUMENT naming the field); 0 and unset
+  // mean its defaults.
+  auto* calibrate =
+      cli.add_subcommand("calibrate", "run a calibration procedure (holds the lease; waits)");
+  calibrate->require_subcommand(1);
+  std::string cal_id, cal_name;
+  bool keep_current = false, cal_detach = false;
+  const auto common = [&](CLI::App* sub) {
+    sub->add_option("--id", cal_id, "calibration id ([a-z][a-z0-9-]*); default from the time");
+    sub->add_option("--name", cal_name, "a name for people (default: the id)");
+    sub->add_flag("--keep-current", keep_current,
+                  "store the new version without making it active (the first of its kind is)");
+    sub->add_flag("--detach", cal_detach,
+                  "start it detached from the lease (if the server allows it)");
+  };
+  auto* cal_laser =
+      calibrate->add_subcommand("laser", "T_wrist_laser by ball matching (sweeps over the ball)");
+  common(cal_laser);
+  std::string ball_center;
+  double ball_diameter_mm = 0.0, max_tilt_deg = 0.0, sweep_speed = 0.0, scanner_rate_hz = 0.0;
+  int field_positions = 0, orientations = 0;
+  auto* ball_center_opt = cal_laser->add_option("--ball-center-mm", ball_center,
+                                                "X,Y,Z: the ball's centre, roughly (within 10 mm)");
+  cal_laser->add_option("--ball-diameter-mm", ball_diameter_mm, "default: the configuration's");
+  cal_laser->add_option("--field-positions", field_positions,
+                        "ball places in the field of view, 3 to 9 (default 5)");
+  cal_laser->add_option("--orientations", orientations,
+                        "flange orientations about the ball, 3 to 16 (default 9)");
+  cal_laser->add_option("--max-tilt-deg", max_tilt_deg, "their largest tilt, 1 to 45 (default 15)");
+  cal_laser->add_option("--sweep-speed-mm-per-s", sweep_speed, "1 to 50 (default 10)");
+  cal_laser->add_option("--scanner-rate-hz", scanner_rate_hz, "during the sweeps (default 500)");
+  auto* cal_tool =
+      calibrate->add_subcommand("tool", "T_wrist_tool with the two tool cameras (visual servoing)");
+  common(cal_tool);
+  std::string station;
+  int small_rotations = 0, large_rotations = 0;
+  double small_rotation_deg = 0.0, large_rotation_deg = 0.0, servo_tolerance_px = 0.0;
+  auto* station_opt = cal_tool->add_option(
+      "--station-mm", station, "X,Y,Z: where both tool cameras see the tip (default: config)");
+  cal_tool->add_option("--small-rotations", small_rotations, "3 to 12 (default 4)");
+  cal_tool->add_option("--small-rotation-deg", small_rotation_deg, "1 to 10 (default 5)");
+  cal_tool->add_option("--large-rotations", large_rotations, "3 to 24 (default 8)");
+  cal_tool->add_option("--large-rotation-deg", large_rotation_deg, "10 to 45 (default 30)");
+  cal_tool->add_option("--servo-tolerance-px", servo_tolerance_px, "0.02 to 2 (default 0.1)");
+  auto* cal_overhead =
+      calibrate->add_subcommand("overhead", "the overhead camera's mapping to the table");
+  common(cal_overhead);
+  auto* cal_verify = calibrate->add_subcommand(
+      "verify", "re-check a calibration (exit 1 when it no longer holds)");
+  std::string verify_name, verify_kind;
+  double tolerance_mm = 0.0;
+  cal_verify->add_flag("--detach", cal_detach,
+                       "start it detached from the lease (if the server allows it)");
+  auto* verify_name_opt =
+      cal_verify->add_option("name", verify_name, "calibrations/{id} or the id");
+  cal_verify->add_option("--kind", verify_kind, "the active calibration of this kind")
+      ->check(CLI::IsMember({"laser", "tool"}))
+      ->excludes(verify_name_opt);
+  cal_verify->add_option("--tolerance-mm", tolerance_mm, "largest drift (default 0.1)");
+
+  auto* calibration = cli.add_subcommand("calibration", "stored calibration versions");
+  calibration->require_subcommand(1);
+  std::string list_kind, calibration_name;
+  auto* cal_list = calibration->add_subcommand("list", "calibrations, oldest first");
+  cal_list->add_option("--kind", list_kind, "only this kind")
+      ->check(CLI::IsMember({"laser", "tool", "overhead"}));
+  auto* cal_show = calibration->add_subcommand("show", "one calibration's quality report");
+  auto* cal_activate = calibration->add_subcommand(
+      "activate", "make it the active one of its kind (a tool one: holds the lease)");
+  auto* cal_delete =
+      calibration->add_subcommand("delete", "delete one that is not active and unused");
+  for (auto* sub : {cal_show, cal_activate, cal_delete}) {
+    sub->add_option("name", calibration_name, "calibrations/{id} or the id")->required();
+  }
+
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -397,6 +506,64 @@ static int Run(int argc, char** argv) {
     return client.ScannerScan(request, scan_out, kScanFormats.at(scan_format), scan_detach);
   }
   if (*camera_snapshot) return client.CameraSnapshot(camera_id, camera_out);
+  if (*cal_laser) {
+    v1::CalibrateLaserRequest request;
+    request.set_calibration_id(cal_id);
+    request.set_display_name(cal_name);
+    if (*ball_center_opt &&
+        !ParseVector("--ball-center-mm", ball_center, request.mutable_ball_center_mm())) {
+      return kExitUsage;
+    }
+    request.set_ball_diameter_mm(ball_diameter_mm);
+    request.set_field_positions(field_positions);
+    request.set_orientations(orientations);
+    request.set_max_tilt_deg(max_tilt_deg);
+    request.set_sweep_speed_mm_per_s(sweep_speed);
+    request.set_scanner_rate_hz(scanner_rate_hz);
+    request.set_keep_current(keep_current);
+    return client.CalibrateLaser(request, cal_detach);
+  }
+  if (*cal_tool) {
+    v1::CalibrateToolRequest request;
+    request.set_calibration_id(cal_id);
+    request.set_display_name(cal_name);
+    if (*station_opt && !ParseVector("--station-mm", station, request.mutable_station_mm())) {
+      return kExitUsage;
+    }
+    request.set_small_rotations(small_rotations);
+    request.set_small_rotation_deg(small_rotation_deg);
+    request.set_large_rotations(large_rotations);
+    request.set_large_rotation_deg(large_rotation_deg);
+    request.set_servo_tolerance_px(servo_tolerance_px);
+    request.set_keep_current(keep_current);
+    return client.CalibrateTool(request, cal_detach);
+  }
+  if (*cal_overhead) {
+    v1::CalibrateOverheadCameraRequest request;
+    request.set_calibration_id(cal_id);
+    request.set_display_name(cal_name);
+    request.set_keep_current(keep_current);
+    return client.CalibrateOverhead(request, cal_detach);
+  }
+  if (*cal_verify) {
+    v1::VerifyCalibrationRequest request;
+    if (*verify_name_opt) {
+      request.set_name(cellctl::CalibrationName(verify_name));
+    } else if (!verify_kind.empty()) {
+      request.set_kind(*cellctl::CalibrationKindFromWord(verify_kind));
+    } else {
+      return Usage("calibrate verify needs NAME or --kind laser|tool");
+    }
+    request.set_tolerance_mm(tolerance_mm);
+    return client.VerifyCalibration(request, cal_detach);
+  }
+  if (*cal_list) {
+    return client.CalibrationList(list_kind.empty() ? v1::CALIBRATION_KIND_UNSPECIFIED
+                                                    : *cellctl::CalibrationKindFromWord(list_kind));
+  }
+  if (*cal_show) return client.CalibrationShow(calibration_name);
+  if (*cal_activate) return client.CalibrationActivate(calibration_name);
+  if (*cal_delete) return client.CalibrationDelete(calibration_name);
   return kExitUsage;
 }
 

@@ -1,6 +1,10 @@
 #include "output.h"
 
+#include <unistd.h>
+
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <iomanip>
 #include <iostream>
 #include <sstream>
@@ -54,8 +58,12 @@ int Fail(const grpc::Status& status) {
   if (!status.error_details().empty() && rich.ParseFromString(status.error_details())) {
     extra = ErrorInfoSuffix(rich);
   }
-  std::cerr << "cellctl: " << CodeName(status.error_code()) << ": " << status.error_message()
-            << extra << "\n";
+  // gRPC's own answer for a method the server does not have carries no message.
+  const std::string message =
+      status.error_message().empty() && status.error_code() == grpc::StatusCode::UNIMPLEMENTED
+          ? "the server does not implement this call"
+          : status.error_message();
+  std::cerr << "cellctl: " << CodeName(status.error_code()) << ": " << message << extra << "\n";
   return status.error_code() == grpc::StatusCode::UNAVAILABLE ? kExitUnreachable : kExitServerError;
 }
 
@@ -134,6 +142,42 @@ void PrintOperation(const cell::v1::Operation& op) {
   }
   std::cout << "  created " << TimeText(m.create_time()) << ", ended " << TimeText(m.end_time())
             << "\n";
+}
+
+ProgressPrinter::ProgressPrinter(std::ostream& out)
+    : ProgressPrinter(out, &out == &std::cout && isatty(fileno(stdout)) != 0) {}
+
+ProgressPrinter::ProgressPrinter(std::ostream& out, bool redraw) : out_(out), redraw_(redraw) {}
+
+void ProgressPrinter::Update(const cell::v1::OperationMetadata& metadata) {
+  const double percent = std::clamp(metadata.progress_percent(), 0.0, 100.0);
+  if (!redraw_) {
+    const int decile = static_cast<int>(std::floor(percent / 10.0));
+    if (metadata.stage() == shown_ && decile == decile_) return;
+    shown_ = metadata.stage();
+    decile_ = decile;
+    out_ << shown_ << " " << std::lround(percent) << "%\n" << std::flush;
+    return;
+  }
+  constexpr int kBarWidth = 24;
+  const auto filled = static_cast<std::size_t>(std::lround(percent / 100.0 * kBarWidth));
+  std::ostringstream line;
+  line << "[" << std::string(filled, '#') << std::string(kBarWidth - filled, '.') << "] "
+       << std::setw(3) << std::lround(percent) << "%  " << metadata.stage();
+  std::string text = line.str();
+  if (text == shown_) return;
+  // Blanks over the rest of a longer line drawn before.
+  const std::size_t length = text.size();
+  if (length < shown_.size()) text.append(shown_.size() - length, ' ');
+  out_ << "\r" << text << std::flush;
+  shown_ = text.substr(0, length);
+  open_ = true;
+}
+
+void ProgressPrinter::Finish() {
+  if (!open_) return;
+  out_ << "\n" << std::flush;
+  open_ = false;
 }
 
 void PrintRobotState(const cell::v1::RobotState& s) {

@@ -4,6 +4,7 @@
 // contract of the README), and the text forms of poses, states, profiles and operations.
 
 #include <cstdint>
+#include <iosfwd>
 #include <string>
 #include <vector>
 
@@ -48,6 +49,34 @@ std::string SecondsText(const google::protobuf::Duration& d);
 std::string PoseText(const cell::v1::Pose& p);
 
 void PrintOperation(const cell::v1::Operation& op);
+
+/// Shows an operation's progress (its metadata's stage and percent) while it runs. On a
+/// terminal: one line, a bar with the percent and the stage, redrawn in place ("\r") when what
+/// it shows changes. Otherwise (a pipe, a file): a plain line "stage N%" per stage and per 10 %,
+/// since a move reports progress every controller cycle. Finish() ends the redrawn line before
+/// anything else is printed.
+class ProgressPrinter {
+ public:
+  /// The terminal form when `out` is std::cout and stdout is a terminal.
+  explicit ProgressPrinter(std::ostream& out);
+  /// The terminal form when `redraw`.
+  ProgressPrinter(std::ostream& out, bool redraw);
+  ~ProgressPrinter() { Finish(); }
+  ProgressPrinter(const ProgressPrinter&) = delete;
+  ProgressPrinter& operator=(const ProgressPrinter&) = delete;
+
+  void Update(const cell::v1::OperationMetadata& metadata);
+  /// Ends the redrawn line (a newline); idempotent.
+  void Finish();
+
+ private:
+  std::ostream& out_;
+  bool redraw_;
+  std::string shown_;  // the line as last drawn (terminal) or the last stage (plain)
+  int decile_ = -1;
+  bool open_ = false;  // a redrawn line waits for its newline
+};
+
 void PrintRobotState(const cell::v1::RobotState& s);
 void PrintProfile(const cell::v1::Profile& p);
 void PrintLatchedPose(const cell::v1::LatchedPose& pose);

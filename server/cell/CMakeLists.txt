@@ -5,6 +5,7 @@ configure_file(src/version.h.in "${CMAKE_CURRENT_BINARY_DIR}/generated/cellsrv/c
 add_library(cellsrv_cell STATIC
   src/calibration.cpp
   src/calibration_laser.cpp
+  src/calibration_overhead.cpp
   src/calibration_tool.cpp
   src/cell.cpp
   src/errors.cpp

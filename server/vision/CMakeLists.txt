@@ -1,5 +1,7 @@
-# 2D vision on camera images (OpenCV): the tool tip in the tool cameras. Pure functions, no devices or gRPC.
+# 2D vision on camera images (OpenCV): the tool tip in the tool cameras, the overhead camera's
+# model of the table plane. Pure functions, no devices or gRPC.
 add_library(cellsrv_vision STATIC
+  src/overhead_calibration.cpp
   src/tool_tip_detector.cpp)
 cell_project_target(cellsrv_vision)
 target_include_directories(cellsrv_vision

@@ -16,6 +16,15 @@ Quick start::
             op = cell.wait_operation(op.name)  # inside the block: the lease must outlive it
             print(unpack_response(op, robot_service_pb2.MoveToResult).position_error_mm)
 
+Calibrations (``with cell.lease():``; each call waits for its operation)::
+
+    from cellclient import ProgressPrinter, calibration_report
+
+    with CellClient() as cell, cell.lease():
+        result = cell.calibrate_laser(progress=ProgressPrinter())
+        print(calibration_report(result.calibration))
+        print(cell.verify_calibration(kind="LASER").summary)
+
 The generated modules (``cell.v1.*_pb2``, ``google.rpc.*_pb2``, ``grpc_std.*``) come from the
 CMake target ``cell_proto_python``; put ``<build>/python`` on ``PYTHONPATH``.
 """
@@ -24,12 +33,20 @@ from .client import (
     DEFAULT_ADDRESS,
     CellClient,
     Stream,
+    calibration_name,
     default_client_name,
     make_pose,
     unpack_response,
 )
 from .errors import STATUS_DETAILS_KEY, CellError, status_code_from_number
 from .lease import LEASE_DETACH_METADATA, LEASE_ID_METADATA, Lease
+from .report import (
+    ProgressPrinter,
+    calibration_report,
+    rpy_deg,
+    standard_deviations,
+    verification_report,
+)
 
 __all__ = [
     "DEFAULT_ADDRESS",
@@ -39,9 +56,15 @@ __all__ = [
     "CellClient",
     "CellError",
     "Lease",
+    "ProgressPrinter",
     "Stream",
+    "calibration_name",
+    "calibration_report",
     "default_client_name",
     "make_pose",
+    "rpy_deg",
+    "standard_deviations",
     "status_code_from_number",
     "unpack_response",
+    "verification_report",
 ]

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 try:
     from cell.v1 import (
+        calibration_service_pb2,
+        calibration_service_pb2_grpc,
         cell_service_pb2,
         cell_service_pb2_grpc,
         geometry_pb2,
@@ -32,6 +34,8 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
     ) from exc
 
 __all__ = [
+    "calibration_service_pb2",
+    "calibration_service_pb2_grpc",
     "cell_service_pb2",
     "cell_service_pb2_grpc",
     "error_details_pb2",

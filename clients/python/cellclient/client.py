@@ -13,6 +13,8 @@ from google.protobuf import duration_pb2
 from google.protobuf.message import Message
 
 from ._proto import (
+    calibration_service_pb2,
+    calibration_service_pb2_grpc,
     cell_service_pb2,
     cell_service_pb2_grpc,
     geometry_pb2,
@@ -36,6 +38,11 @@ DEFAULT_ADDRESS = "127.0.0.1:50051"
 
 #: A pose as a message or as the 7 numbers x, y, z [mm], qw, qx, qy, qz.
 PoseLike = Union["geometry_pb2.Pose", Sequence[float]]
+#: A position as a message or as the 3 numbers x, y, z [mm].
+VectorLike = Union["geometry_pb2.Vector3Mm", Sequence[float]]
+#: Called with each state of an operation while a blocking call waits for it (its
+#: ``metadata.stage`` and ``metadata.progress_percent``), e.g. a :class:`ProgressPrinter`.
+ProgressCallback = Callable[["operation_pb2.Operation"], None]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 _M = TypeVar("_M", bound=Message)
@@ -98,6 +105,30 @@ def _pose(value: PoseLike, name: str) -> "geometry_pb2.Pose":
     if len(numbers) != 7:
         raise ValueError(f"{name} needs 7 numbers (x, y, z, qw, qx, qy, qz), got {numbers}")
     return make_pose(*numbers)
+
+
+def _vector(value: VectorLike, name: str) -> "geometry_pb2.Vector3Mm":
+    if isinstance(value, geometry_pb2.Vector3Mm):
+        return value
+    numbers = list(value)
+    if len(numbers) != 3:
+        raise ValueError(f"{name} needs 3 numbers (x, y, z) [mm], got {numbers}")
+    return geometry_pb2.Vector3Mm(x_mm=numbers[0], y_mm=numbers[1], z_mm=numbers[2])
+
+
+def _calibration_kind(value: Union[int, str, None]) -> int:
+    """A ``CalibrationKind`` from its number or name (``"LASER"``, ``"tool"``,
+    ``"CALIBRATION_KIND_OVERHEAD_CAMERA"``; ``"overhead"`` too); None is UNSPECIFIED."""
+    if value is None:
+        return int(calibration_service_pb2.CALIBRATION_KIND_UNSPECIFIED)
+    if isinstance(value, str) and value.upper() == "OVERHEAD":
+        value = "OVERHEAD_CAMERA"
+    return _enum(calibration_service_pb2.CalibrationKind, "CALIBRATION_KIND_", value)
+
+
+def calibration_name(name_or_id: str) -> str:
+    """``"calibrations/{id}"`` from a resource name (returned as is) or a bare id."""
+    return name_or_id if "/" in name_or_id else f"calibrations/{name_or_id}"
 
 
 def _enum(enum_type: Any, prefix: str, value: Union[int, str]) -> int:
@@ -202,6 +233,7 @@ class CellClient:
         self._robot = robot_service_pb2_grpc.RobotServiceStub(self._channel)
         self._sensor = sensor_service_pb2_grpc.SensorServiceStub(self._channel)
         self._sim = sim_service_pb2_grpc.SimServiceStub(self._channel)
+        self._calibration = calibration_service_pb2_grpc.CalibrationServiceStub(self._channel)
         self._health = health_pb2_grpc.HealthStub(self._channel)
         self._lease: Optional[Lease] = None
 
@@ -392,6 +424,40 @@ class CellClient:
         finally:
             stream.cancel()  # no-op once the stream has ended
 
+    def await_operation(
+        self,
+        operation: "operation_pb2.Operation",
+        result_type: Type[_M],
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> _M:
+        """Watches ``operation`` to its end and returns its typed result (:func:`unpack_response`).
+
+        ``progress`` is called with every state the watch sees. Whatever ends the wait before
+        the operation does (KeyboardInterrupt, the ``timeout_s`` of the watch passing, a failing
+        ``progress``, a broken stream) first asks the server to cancel the operation, then
+        propagates.
+
+        Raises:
+            CellError: the operation failed (its ``error``: e.g. FAILED_PRECONDITION with the
+                gate's reason, CANCELLED), or the watch did (DEADLINE_EXCEEDED after
+                ``timeout_s``, UNAVAILABLE).
+        """
+        last = operation
+        try:
+            for state in self.watch_operation(operation.name, timeout_s=timeout_s):
+                last = state
+                if progress is not None:
+                    progress(state)
+        except BaseException:
+            if not last.done:
+                try:
+                    self.cancel_operation(operation.name)
+                except CellError:  # the server is gone, or the operation with it
+                    pass
+            raise
+        return unpack_response(last, result_type)
+
     # -- RobotService ---------------------------------------------------------------------
 
     @_translate_errors
@@ -581,6 +647,224 @@ class CellClient:
         """One frame of the camera ``camera_id`` (``png_data``, size, time, sequence)."""
         request = sensor_service_pb2.GetCameraImageRequest(camera_id=camera_id)
         return self._sensor.GetCameraImage(request, timeout=self.timeout_s + 30.0)
+
+    # -- CalibrationService ---------------------------------------------------------------
+
+    @_translate_errors
+    def _start_calibration(self, method: Any, request: Message, detach: bool) -> Any:
+        return method(
+            request, timeout=self.timeout_s, metadata=self._command_metadata(detach)).operation
+
+    def calibrate_laser(
+        self,
+        *,
+        calibration_id: str = "",
+        display_name: str = "",
+        ball_center_mm: Optional[VectorLike] = None,
+        ball_diameter_mm: float = 0.0,
+        field_positions: int = 0,
+        orientations: int = 0,
+        max_tilt_deg: float = 0.0,
+        sweep_speed_mm_per_s: float = 0.0,
+        scanner_rate_hz: float = 0.0,
+        keep_current: bool = False,
+        initial_wrist_laser_pose: Optional[PoseLike] = None,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "calibration_service_pb2.CalibrateLaserResult":
+        """Calibrates T_wrist_laser by ball matching and waits for it; needs the lease.
+
+        The arguments are ``CalibrateLaserRequest``'s (0, empty and None mean the server's
+        defaults): ``ball_center_mm`` the ball's centre in the base frame within 10 mm (x, y, z),
+        ``field_positions`` 3 to 9, ``orientations`` 3 to 16, ``max_tilt_deg`` 1 to 45,
+        ``sweep_speed_mm_per_s`` 1 to 50, ``scanner_rate_hz`` 50 to the scanner's maximum;
+        ``keep_current`` stores the version without activating it (the first of its kind is
+        active anyway). ``detach``, ``progress``
+        and ``timeout_s`` as in :meth:`await_operation`; an interrupted wait cancels the
+        calibration.
+
+        Returns the result: the stored ``calibration``, the measured ``ball_center_mm`` and
+        every sweep.
+
+        Raises:
+            CellError: INVALID_ARGUMENT naming the field, before anything moves;
+                FAILED_PRECONDITION for a quality gate (e.g. reason ``BALL_NOT_FOUND``; the
+                message gives the figure and its limit) or ``LEASE_REQUIRED``; ABORTED when a
+                device is busy; CANCELLED. A failed calibration stores nothing.
+        """
+        request = calibration_service_pb2.CalibrateLaserRequest(
+            calibration_id=calibration_id, display_name=display_name,
+            ball_diameter_mm=ball_diameter_mm, field_positions=field_positions,
+            orientations=orientations, max_tilt_deg=max_tilt_deg,
+            sweep_speed_mm_per_s=sweep_speed_mm_per_s, scanner_rate_hz=scanner_rate_hz,
+            keep_current=keep_current)
+        if ball_center_mm is not None:
+            request.ball_center_mm.CopyFrom(_vector(ball_center_mm, "ball_center_mm"))
+        if initial_wrist_laser_pose is not None:
+            request.initial_wrist_laser_pose.CopyFrom(
+                _pose(initial_wrist_laser_pose, "initial_wrist_laser_pose"))
+        operation = self._start_calibration(self._calibration.CalibrateLaser, request, detach)
+        return self.await_operation(
+            operation, calibration_service_pb2.CalibrateLaserResult, progress, timeout_s)
+
+    def calibrate_tool(
+        self,
+        *,
+        calibration_id: str = "",
+        display_name: str = "",
+        station_mm: Optional[VectorLike] = None,
+        small_rotations: int = 0,
+        small_rotation_deg: float = 0.0,
+        large_rotations: int = 0,
+        large_rotation_deg: float = 0.0,
+        servo_tolerance_px: float = 0.0,
+        keep_current: bool = False,
+        initial_wrist_tool_pose: Optional[PoseLike] = None,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "calibration_service_pb2.CalibrateToolResult":
+        """Calibrates the tool tip T_wrist_tool with the two tool cameras and waits for it;
+        needs the lease.
+
+        The arguments are ``CalibrateToolRequest``'s (0, empty and None mean the server's
+        defaults): ``station_mm`` where both cameras see the tip, ``small_rotations`` 3 to 12
+        of ``small_rotation_deg`` 1 to 10, ``large_rotations`` 3 to 24 of
+        ``large_rotation_deg`` 10 to 45, ``servo_tolerance_px`` 0.02 to 2. Activating the
+        result (not ``keep_current``) also sets the controller's tool. ``detach``,
+        ``progress`` and ``timeout_s`` as in :meth:`calibrate_laser`.
+
+        Returns the stored ``calibration``, the ``reference_point_mm`` and every servoed pose.
+
+        Raises:
+            CellError: as :meth:`calibrate_laser` (gates: e.g. ``TIP_NOT_FOUND``,
+                ``SERVO_NOT_CONVERGED``).
+        """
+        request = calibration_service_pb2.CalibrateToolRequest(
+            calibration_id=calibration_id, display_name=display_name,
+            small_rotations=small_rotations, small_rotation_deg=small_rotation_deg,
+            large_rotations=large_rotations, large_rotation_deg=large_rotation_deg,
+            servo_tolerance_px=servo_tolerance_px, keep_current=keep_current)
+        if station_mm is not None:
+            request.station_mm.CopyFrom(_vector(station_mm, "station_mm"))
+        if initial_wrist_tool_pose is not None:
+            request.initial_wrist_tool_pose.CopyFrom(
+                _pose(initial_wrist_tool_pose, "initial_wrist_tool_pose"))
+        operation = self._start_calibration(self._calibration.CalibrateTool, request, detach)
+        return self.await_operation(
+            operation, calibration_service_pb2.CalibrateToolResult, progress, timeout_s)
+
+    def calibrate_overhead_camera(
+        self,
+        *,
+        calibration_id: str = "",
+        display_name: str = "",
+        keep_current: bool = False,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "calibration_service_pb2.CalibrateOverheadCameraResult":
+        """Calibrates the overhead camera's mapping to the table and waits for it: the tool tip
+        of the active tool calibration presented at a grid of points. Needs the lease and an
+        active tool calibration. Arguments as in :meth:`calibrate_laser`.
+
+        Raises:
+            CellError: as :meth:`calibrate_laser`; FAILED_PRECONDITION NO_TOOL_CALIBRATION
+                without an active tool calibration.
+        """
+        request = calibration_service_pb2.CalibrateOverheadCameraRequest(
+            calibration_id=calibration_id, display_name=display_name, keep_current=keep_current)
+        operation = self._start_calibration(
+            self._calibration.CalibrateOverheadCamera, request, detach)
+        return self.await_operation(
+            operation, calibration_service_pb2.CalibrateOverheadCameraResult, progress,
+            timeout_s)
+
+    def verify_calibration(
+        self,
+        name: Optional[str] = None,
+        kind: Union[int, str, None] = None,
+        tolerance_mm: Optional[float] = None,
+        *,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "calibration_service_pb2.VerifyCalibrationResult":
+        """Re-checks a calibration (``name``, or the active one of ``kind``: ``"LASER"`` or
+        ``"TOOL"``) and waits for the verdict; needs the lease.
+
+        ``tolerance_mm``: the largest drift for it to hold (None: the server's, 0.1 mm). The
+        result says whether it ``holds``, the ``drift_mm``, the figures and a ``summary``; a
+        calibration that no longer holds is a result, not an error. ``detach``, ``progress``
+        and ``timeout_s`` as in :meth:`calibrate_laser`.
+
+        Raises:
+            CellError: INVALID_ARGUMENT without name or kind (``REQUIRED_FIELD_MISSING``) or
+                for an overhead camera calibration; NOT_FOUND; FAILED_PRECONDITION when the
+                artefact is not found where the calibration measured it.
+        """
+        if name is not None and kind is not None:
+            raise ValueError("give name or kind, not both")
+        request = calibration_service_pb2.VerifyCalibrationRequest(
+            name=calibration_name(name) if name is not None else "",
+            kind=_calibration_kind(kind), tolerance_mm=tolerance_mm or 0.0)
+        operation = self._start_calibration(self._calibration.VerifyCalibration, request, detach)
+        return self.await_operation(
+            operation, calibration_service_pb2.VerifyCalibrationResult, progress, timeout_s)
+
+    @_translate_errors
+    def get_calibration(self, name: str) -> "calibration_service_pb2.Calibration":
+        """The calibration ``name`` (``"calibrations/{id}"`` or the id)."""
+        request = calibration_service_pb2.GetCalibrationRequest(name=calibration_name(name))
+        return self._calibration.GetCalibration(request, timeout=self.timeout_s).calibration
+
+    def iter_calibrations(
+        self, kind: Union[int, str, None] = None, page_size: int = 0
+    ) -> Iterator["calibration_service_pb2.Calibration"]:
+        """Yields the calibrations, oldest first, optionally of one ``kind`` (``"LASER"``,
+        ``"TOOL"``, ``"OVERHEAD_CAMERA"``), fetching further pages as needed.
+
+        Args:
+            page_size: Calibrations per request, 1 to 1000; 0 lets the server choose (50).
+        """
+        request = calibration_service_pb2.ListCalibrationsRequest(
+            kind=_calibration_kind(kind), page_size=page_size)
+        while True:
+            try:
+                page = self._calibration.ListCalibrations(request, timeout=self.timeout_s)
+            except grpc.RpcError as exc:
+                raise CellError.from_rpc_error(exc) from None
+            yield from page.calibrations
+            if not page.next_page_token:
+                return
+            request.page_token = page.next_page_token
+
+    def list_calibrations(
+        self, kind: Union[int, str, None] = None, page_size: int = 0
+    ) -> List["calibration_service_pb2.Calibration"]:
+        """All calibrations (of ``kind``), oldest first, following page tokens; see
+        :meth:`iter_calibrations`."""
+        return list(self.iter_calibrations(kind=kind, page_size=page_size))
+
+    @_translate_errors
+    def activate_calibration(self, name: str) -> "calibration_service_pb2.Calibration":
+        """Makes the calibration ``name`` the active one of its kind and returns it.
+
+        A tool calibration also sets the controller's tool: that needs the lease and a robot
+        no operation holds (FAILED_PRECONDITION ``LEASE_REQUIRED`` without it).
+        """
+        request = calibration_service_pb2.ActivateCalibrationRequest(
+            name=calibration_name(name))
+        return self._calibration.ActivateCalibration(
+            request, timeout=self.timeout_s, metadata=self._command_metadata()).calibration
+
+    @_translate_errors
+    def delete_calibration(self, name: str) -> None:
+        """Deletes the calibration ``name``; FAILED_PRECONDITION for the active one of its
+        kind or one that a path, run or reference part used."""
+        request = calibration_service_pb2.DeleteCalibrationRequest(name=calibration_name(name))
+        self._calibration.DeleteCalibration(request, timeout=self.timeout_s)
 
     # -- SimService (the mock cell only) --------------------------------------------------
 

@@ -48,6 +48,15 @@ class TableReader {
     out = *value * scale;
   }
 
+  // A number or TOML's inf (the clock's "as fast as possible"); nan is refused.
+  void DoubleOrInfinity(std::string_view key, double& out) {
+    const toml::node* node = Get(key);
+    if (node == nullptr) return;
+    const std::optional<double> value = node->value<double>();
+    if (!value || std::isnan(*value)) Fail(fmt::format("{}: must be a number or inf", Join(key)));
+    out = *value;
+  }
+
   void Uint(std::string_view key, std::uint64_t& out) {
     const toml::node* node = Get(key);
     if (node == nullptr) return;
@@ -465,7 +474,7 @@ MockCellConfig ParseMockCellConfig(std::string_view toml_text, std::string_view 
     }
     {
       TableReader clock = top.Sub("clock");
-      clock.Double("real_time_factor", config.real_time_factor);
+      clock.DoubleOrInfinity("real_time_factor", config.real_time_factor);
       clock.Finish();
       if (!(config.real_time_factor > 0.0)) Fail("clock.real_time_factor: must be > 0");
     }

@@ -14,6 +14,8 @@ void CalibrationServiceImpl::RegisterResults(OperationResults& results) {
       [](const LaserCalibrationResult& r) { return ToProto(r); });
   results.Register<ToolCalibrationResult, cell::v1::CalibrateToolResult>(
       [](const ToolCalibrationResult& r) { return ToProto(r); });
+  results.Register<OverheadCalibrationResult, cell::v1::CalibrateOverheadCameraResult>(
+      [](const OverheadCalibrationResult& r) { return ToProto(r); });
   results.Register<VerifyCalibrationResult, cell::v1::VerifyCalibrationResult>(
       [](const VerifyCalibrationResult& r) { return ToProto(r); });
 }
@@ -33,6 +35,15 @@ grpc::Status CalibrationServiceImpl::CalibrateTool(grpc::ServerContext* context,
   return Handle("CalibrationService.CalibrateTool", ctx_.gate, [&] {
     *response->mutable_operation() = ctx_.results.ToProto(
         ctx_.cell.StartCalibrateTool(FromProto(*request), CommandFrom(*context)));
+  });
+}
+
+grpc::Status CalibrationServiceImpl::CalibrateOverheadCamera(
+    grpc::ServerContext* context, const cell::v1::CalibrateOverheadCameraRequest* request,
+    cell::v1::CalibrateOverheadCameraResponse* response) {
+  return Handle("CalibrationService.CalibrateOverheadCamera", ctx_.gate, [&] {
+    *response->mutable_operation() = ctx_.results.ToProto(
+        ctx_.cell.StartCalibrateOverheadCamera(FromProto(*request), CommandFrom(*context)));
   });
 }
 

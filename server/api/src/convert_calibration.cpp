@@ -179,6 +179,36 @@ cell::v1::CalibrateToolResult ToProto(const ToolCalibrationResult& result) {
   return out;
 }
 
+OverheadCalibrationRequest FromProto(const cell::v1::CalibrateOverheadCameraRequest& r) {
+  OverheadCalibrationRequest out;
+  out.calibration_id = r.calibration_id();
+  out.display_name = r.display_name();
+  out.keep_current = r.keep_current();
+  return out;
+}
+
+cell::v1::CalibrateOverheadCameraResult ToProto(const OverheadCalibrationResult& result) {
+  cell::v1::CalibrateOverheadCameraResult out;
+  *out.mutable_calibration() = ToProto(result.calibration);
+  for (const OverheadPresentationRecord& p : result.presentations) {
+    cell::v1::OverheadPresentation* q = out.add_presentations();
+    *q->mutable_tool_pose() = ToProto(p.T_base_tool);
+    *q->mutable_tip_mm() = ToProtoVector(p.tip_mm);
+    q->set_detected(p.detected);
+    q->set_refused_reason(p.refused);
+    q->set_tip_u_px(p.tip_px.x());
+    q->set_tip_v_px(p.tip_px.y());
+    q->set_residual_mm(p.residual_mm);
+    q->set_inlier(p.inlier);
+  }
+  out.set_detected(result.detected);
+  out.set_inliers(result.inliers);
+  out.set_rms_residual_px(result.rms_residual_px);
+  out.set_rms_residual_mm(result.rms_residual_mm);
+  out.set_max_residual_mm(result.max_residual_mm);
+  return out;
+}
+
 cell::v1::VerifyCalibrationResult ToProto(const VerifyCalibrationResult& result) {
   cell::v1::VerifyCalibrationResult out;
   out.set_calibration(storage::CalibrationRepository::ResourceName(result.calibration_id));

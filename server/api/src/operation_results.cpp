@@ -51,17 +51,19 @@ cell::v1::Operation OperationResults::ToProto(const OperationSnapshot& op) const
     *out.mutable_error() = ToRpcStatus(*op.error);
     return out;
   }
-  const auto it = packers_.find(op.response.type());
+  static const std::any kNone;
+  const std::any& response = op.response ? *op.response : kNone;
+  const auto it = packers_.find(response.type());
   if (it == packers_.end()) {
     // CheckCovers at start-up makes this unreachable; say so rather than send nothing.
     *out.mutable_error() = ToRpcStatus(
         {ErrorCode::kInternal, "UNREGISTERED_RESULT",
          fmt::format("operation {} of kind {} has a result of type {} with no wire form", op.name(),
-                     op.kind, op.response.type().name()),
+                     op.kind, response.type().name()),
          ""});
     return out;
   }
-  it->second(op.response, out.mutable_response());
+  it->second(response, out.mutable_response());
   return out;
 }
 

@@ -82,9 +82,10 @@ void ReadCalibration(const toml::table& table, const std::string& path, Calibrat
   RequireKnown(
       table, path,
       {"ball_center_mm", "ball_diameter_mm", "tool_station_mm", "table_height_mm", "tool_camera_a",
-       "tool_camera_b", "overhead_camera", "laser_drawing", "tool_drawing"});
+       "tool_camera_b", "overhead_camera", "overhead_park_mm", "laser_drawing", "tool_drawing"});
   setup.ball_center_mm = ReadVector(table, path, "ball_center_mm", setup.ball_center_mm);
   setup.tool_station_mm = ReadVector(table, path, "tool_station_mm", setup.tool_station_mm);
+  setup.overhead_park_mm = ReadVector(table, path, "overhead_park_mm", setup.overhead_park_mm);
   for (const auto& [key, out] : {std::pair{"ball_diameter_mm", &setup.ball_diameter_mm},
                                  std::pair{"table_height_mm", &setup.table_height_mm}}) {
     if (const toml::node* node = table.get(key)) {

@@ -32,6 +32,7 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"scan", typeid(ScanResult)},
       {"calibrate_laser", typeid(LaserCalibrationResult)},
       {"calibrate_tool", typeid(ToolCalibrationResult)},
+      {"calibrate_overhead_camera", typeid(OverheadCalibrationResult)},
       {"verify_calibration", typeid(VerifyCalibrationResult)},
   };
   return kinds;

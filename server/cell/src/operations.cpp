@@ -170,7 +170,7 @@ void OperationManager::Finish(Entry& entry, std::optional<OperationError> error,
     s.stage = s.error->code == ErrorCode::kCancelled ? "cancelled" : "failed";
     spdlog::warn("operation {} ended with {}: {}", s.name(), s.error->reason, s.error->message);
   } else {
-    s.response = std::move(response);
+    s.response = std::make_shared<const std::any>(std::move(response));
     s.stage = "done";
     s.progress_percent = 100.0;
     spdlog::info("operation {} done", s.name());

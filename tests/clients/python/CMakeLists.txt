@@ -3,3 +3,6 @@ cell_add_pytest(python_cellclient "${CMAKE_CURRENT_SOURCE_DIR}/test_cellclient.p
 # StreamScan from Python: every profile of a sweep paired with its latched pose, through
 # latency spikes, checked against every controller cycle; and the scan operation.
 cell_add_pytest(python_paired_scans "${CMAKE_CURRENT_SOURCE_DIR}/test_paired_scans.py" TIMEOUT 300)
+# The calibration clients: the Python client's calibrate_*, verify_calibration and calibration
+# versions, and cellctl calibrate / calibration, on a mock cell as fast as it runs.
+cell_add_pytest(python_calibration "${CMAKE_CURRENT_SOURCE_DIR}/test_calibration.py" TIMEOUT 900)

@@ -1,5 +1,6 @@
 // The documented mock cell configuration (deploy/mock-cell.toml) and its reader.
 
+#include <limits>
 #include <string>
 
 #include <gmock/gmock.h>
@@ -92,6 +93,14 @@ seed = 77
   EXPECT_EQ(config.tool_mounting_seed, std::optional<std::uint64_t>(77));
 }
 
+TEST(SimConfigTest, TheClockRunsAsFastAsPossibleWithInf) {
+  // deploy/mock-cell.toml documents inf for the clock.
+  EXPECT_EQ(ParseMockCellConfig("[clock]\nreal_time_factor = inf\n", "test.toml").real_time_factor,
+            std::numeric_limits<double>::infinity());
+  EXPECT_EQ(ParseMockCellConfig("[clock]\nreal_time_factor = 20\n", "test.toml").real_time_factor,
+            20.0);
+}
+
 std::string ErrorOf(const std::string& toml) {
   try {
     ParseMockCellConfig(toml, "test.toml");
@@ -116,6 +125,12 @@ TEST(SimConfigTest, TyposWrongTypesAndInvalidValuesAreRejectedWithTheKey) {
   EXPECT_THAT(ErrorOf("[robot.kinematic_errors]\ncompliance_urad_per_nm = [1, 0, 0, 0, 0, 0]\n"),
               HasSubstr("compliance of joint 1 must be 0"));
   EXPECT_THAT(ErrorOf("[cell]\nseed = -3\n"), HasSubstr("cell.seed: must be an integer >= 0"));
+  EXPECT_THAT(ErrorOf("[clock]\nreal_time_factor = nan\n"),
+              HasSubstr("clock.real_time_factor: must be a number or inf"));
+  EXPECT_THAT(ErrorOf("[clock]\nreal_time_factor = -inf\n"),
+              HasSubstr("clock.real_time_factor: must be > 0"));
+  EXPECT_THAT(ErrorOf("[clock]\nreal_time_factor = 0\n"),
+              HasSubstr("clock.real_time_factor: must be > 0"));
   EXPECT_THAT(ErrorOf("[cell\nseed = 1\n"), HasSubstr("test.toml"));
   EXPECT_THAT(ErrorOf("[robot]\ninitial_joints_deg = [0, 0, 170, 0, 90, 0]\n"),
               HasSubstr("initial_joints: joint 3"));

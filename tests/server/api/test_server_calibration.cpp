@@ -13,6 +13,7 @@
 
 #include "cell/v1/calibration_service.grpc.pb.h"
 #include "cellsrv/calibration/ball_matching.h"
+#include "cellsrv/vision/overhead_calibration.h"
 #include "mock_cell_fixture.h"
 
 namespace cellsrv::api::testing {
@@ -96,7 +97,7 @@ class CalibrationTest : public MockCellApiTest {
   template <typename T>
   T CoreResult(const std::string& operation_name) {
     const std::string id = operation_name.substr(std::string("operations/").size());
-    return std::any_cast<T>(cell_->operations().Get(id).response);
+    return std::any_cast<T>(*cell_->operations().Get(id).response);
   }
 
   std::vector<cell::v1::Calibration> ListCalibrations() {
@@ -139,7 +140,7 @@ class CalibrationTest : public MockCellApiTest {
     const auto done = cell_->operations().WaitDone(
         op.id, std::chrono::steady_clock::now() + std::chrono::minutes(2));
     EXPECT_FALSE(done.error.has_value()) << done.error->message;
-    const auto result = std::any_cast<ScanResult>(done.response);
+    const auto result = std::any_cast<ScanResult>(*done.response);
     BallSweep sweep;
     std::uint64_t last = 0;
     while (last < result.last_sequence) {
@@ -508,6 +509,128 @@ TEST_F(ToolCalibrationTest, ToolOutOfOneCameraEndsWithTheReason) {
   EXPECT_NE(op.error().message().find("not visible in camera"), std::string::npos)
       << op.error().message();
   EXPECT_TRUE(ListCalibrations().empty());
+}
+
+// --- The overhead camera. ---
+
+class OverheadCalibrationTest : public CalibrationTest {
+ protected:
+  cell::v1::Operation StartOverhead(const cell::v1::CalibrateOverheadCameraRequest& request,
+                                    grpc::Status* status) {
+    grpc::ClientContext context;
+    Lease(context);
+    cell::v1::CalibrateOverheadCameraResponse response;
+    *status = calibration_stub_->CalibrateOverheadCamera(&context, request, &response);
+    return response.operation();
+  }
+
+  // Where the true ray of `pixel` meets the table (z = 0 in base), in base.
+  Eigen::Vector2d TrueTablePoint(const Eigen::Vector2d& pixel) const {
+    const Eigen::Isometry3d T_base_camera =
+        mock_->Truth().T_world_base().inverse() * mock_->Truth().T_world_camera("overhead");
+    const Eigen::Vector3d ray =
+        T_base_camera.linear() * mock_->Truth().camera_intrinsics("overhead").Unproject(pixel);
+    const Eigen::Vector3d eye = T_base_camera.translation();
+    return (eye + (-eye.z() / ray.z()) * ray).head<2>();
+  }
+};
+
+TEST_F(OverheadCalibrationTest, NeedsAToolCalibration) {
+  grpc::Status status;
+  StartOverhead({}, &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(status.error_message().find("calibrate the tool"), std::string::npos)
+      << status.error_message();
+}
+
+TEST_F(OverheadCalibrationTest, MapsTheTableFromPixelsAndACancelStoresNothing) {
+  const cell::v1::Operation tool = CalibrateTool({});
+  ASSERT_TRUE(tool.has_response()) << tool.error().message();
+
+  // A cancelled calibration stores nothing.
+  grpc::Status status;
+  const cell::v1::Operation started = StartOverhead({}, &status);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  for (;;) {
+    const auto op =
+        cell_->operations().Get(started.name().substr(std::string("operations/").size()));
+    if (op.progress_percent >= 10.0 || op.done) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  {
+    grpc::ClientContext context;
+    Lease(context);
+    cell::v1::CancelOperationRequest cancel;
+    cancel.set_name(started.name());
+    cell::v1::CancelOperationResponse cancelled;
+    ASSERT_TRUE(ops_stub_->CancelOperation(&context, cancel, &cancelled).ok());
+  }
+  const cell::v1::Operation ended = WaitLong(started.name());
+  ASSERT_TRUE(ended.has_error());
+  EXPECT_EQ(ended.error().code(), grpc::StatusCode::CANCELLED);
+  EXPECT_EQ(ListCalibrations().size(), 1u);  // the tool's
+
+  const cell::v1::Operation op = WaitLong(StartOverhead({}, &status).name());
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  ASSERT_TRUE(op.has_response()) << op.error().message();
+  cell::v1::CalibrateOverheadCameraResult result;
+  ASSERT_TRUE(op.response().UnpackTo(&result));
+  EXPECT_TRUE(result.calibration().active());
+  EXPECT_EQ(result.calibration().kind(), cell::v1::CALIBRATION_KIND_OVERHEAD_CAMERA);
+  int refused = 0;
+  for (const auto& p : result.presentations()) refused += p.detected() ? 0 : 1;
+  std::printf(
+      "[figure] overhead: %d presentations, %d detected (%d refused), %d inliers, residual "
+      "RMS %.3f px, %.3f mm (max %.3f mm)\n",
+      result.presentations_size(), result.detected(), refused, result.inliers(),
+      result.rms_residual_px(), result.rms_residual_mm(), result.max_residual_mm());
+  EXPECT_GE(result.detected(), 60);
+
+  // The stored model, read back as a client would, against the true camera: table points on a
+  // 40 px grid, over the plan area the presentations covered and where parts are placed.
+  grpc::ClientContext context;
+  cell::v1::GetCalibrationRequest get;
+  get.set_name(result.calibration().name());
+  cell::v1::GetCalibrationResponse got;
+  ASSERT_TRUE(calibration_stub_->GetCalibration(&context, get, &got).ok());
+  const std::string& blob = got.calibration().camera_parameters();
+  const auto model = vision::OverheadCameraModel::Deserialize(
+      {reinterpret_cast<const std::uint8_t*>(blob.data()), blob.size()});
+  Eigen::AlignedBox2d covered;
+  for (const auto& p : result.presentations()) {
+    if (p.detected()) covered.extend(Eigen::Vector2d(p.tip_mm().x_mm(), p.tip_mm().y_mm()));
+  }
+  struct Errors {
+    int n = 0;
+    double sum = 0.0;
+    double max = 0.0;
+    void Add(double e) {
+      ++n;
+      sum += e * e;
+      max = std::max(max, e);
+    }
+    double rms() const { return n == 0 ? 0.0 : std::sqrt(sum / n); }
+  } view, parts;
+  for (double v = 12.0; v < 1024.0; v += 40.0) {
+    for (double u = 20.0; u < 1280.0; u += 40.0) {
+      const Eigen::Vector2d pixel(u, v);
+      const Eigen::Vector2d truth = TrueTablePoint(pixel);
+      const double e = (model.PixelToTable(pixel) - truth).norm();
+      if (covered.contains(truth)) view.Add(e);
+      // Parts sit around (450, 0) and are some 300 x 200 mm in plan.
+      if (std::abs(truth.x() - 450.0) <= 190.0 && std::abs(truth.y()) <= 140.0) parts.Add(e);
+    }
+  }
+  std::printf(
+      "[figure] overhead pixel -> table vs the truth: where parts go %d points, RMS %.3f mm, "
+      "max %.3f mm; over the calibrated view %d points, RMS %.3f mm, max %.3f mm\n",
+      parts.n, parts.rms(), parts.max, view.n, view.rms(), view.max);
+  ASSERT_GT(parts.n, 100);
+  ASSERT_GT(view.n, 200);
+  // The arm's error under the presented tips is the floor (docs/calibration.md).
+  EXPECT_LT(parts.rms(), 0.4);
+  EXPECT_LT(view.rms(), 0.4);
+  EXPECT_LT(parts.max, 0.6);
 }
 
 }  // namespace

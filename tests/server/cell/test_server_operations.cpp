@@ -45,7 +45,7 @@ TEST(OperationManager, RunsToCompletionWithResult) {
   const auto done = manager.WaitDone(op.id, Soon());
   ASSERT_TRUE(done.done);
   EXPECT_FALSE(done.error.has_value());
-  EXPECT_EQ(std::any_cast<std::string>(done.response), "result");
+  EXPECT_EQ(std::any_cast<std::string>(*done.response), "result");
   EXPECT_EQ(done.progress_percent, 100.0);
   EXPECT_EQ(done.stage, "done");
   EXPECT_TRUE(done.end_time.has_value());
@@ -90,7 +90,7 @@ TEST(OperationManager, AResultOfAnotherTypeThanDeclaredEndsInternal) {
   ASSERT_TRUE(done.error.has_value());
   EXPECT_EQ(done.error->code, ErrorCode::kInternal);
   EXPECT_EQ(done.error->reason, "RESULT_TYPE_MISMATCH");
-  EXPECT_FALSE(done.response.has_value());
+  EXPECT_EQ(done.response, nullptr);
 }
 
 TEST(OperationManager, HeldDevicesAreExclusiveAndNamed) {

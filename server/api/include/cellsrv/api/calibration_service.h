@@ -21,6 +21,9 @@ class CalibrationServiceImpl final : public cell::v1::CalibrationService::Servic
   grpc::Status CalibrateTool(grpc::ServerContext* context,
                              const cell::v1::CalibrateToolRequest* request,
                              cell::v1::CalibrateToolResponse* response) override;
+  grpc::Status CalibrateOverheadCamera(
+      grpc::ServerContext* context, const cell::v1::CalibrateOverheadCameraRequest* request,
+      cell::v1::CalibrateOverheadCameraResponse* response) override;
   grpc::Status VerifyCalibration(grpc::ServerContext* context,
                                  const cell::v1::VerifyCalibrationRequest* request,
                                  cell::v1::VerifyCalibrationResponse* response) override;

@@ -21,6 +21,8 @@ ToolCalibrationRequest FromProto(const cell::v1::CalibrateToolRequest& request);
 
 cell::v1::CalibrateLaserResult ToProto(const LaserCalibrationResult& result);
 cell::v1::CalibrateToolResult ToProto(const ToolCalibrationResult& result);
+OverheadCalibrationRequest FromProto(const cell::v1::CalibrateOverheadCameraRequest& request);
+cell::v1::CalibrateOverheadCameraResult ToProto(const OverheadCalibrationResult& result);
 cell::v1::VerifyCalibrationResult ToProto(const VerifyCalibrationResult& result);
 
 }  // namespace cellsrv::api

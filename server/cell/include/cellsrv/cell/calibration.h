@@ -35,6 +35,9 @@ struct CalibrationSetup {
   std::string tool_camera_a = "tool_a";
   std::string tool_camera_b = "tool_b";
   std::string overhead_camera = "overhead";
+  /// Where the overhead calibration parks the tool tip, out of the overhead camera's view with
+  /// its shadow, for the background image [mm]; the tool points down there.
+  Eigen::Vector3d overhead_park_mm = Eigen::Vector3d(-250.0, 0.0, 300.0);
   /// Height of the table top in the base frame [mm] (parts and the overhead mapping lie on it).
   double table_height_mm = 0.0;
   /// The scanner's mounting drawing, T_wrist_laser: where ball matching starts from.
@@ -122,8 +125,28 @@ struct OverheadCalibrationRequest {
   bool keep_current = false;
 };
 
+/// One presentation of the tool tip to the overhead camera, as made.
+struct OverheadPresentationRecord {
+  Pose T_base_tool;  ///< The commanded tool pose (the active tool calibration's tip).
+  /// Where the controller says the tip was when the image was taken [mm, base].
+  Eigen::Vector3d tip_mm = Eigen::Vector3d::Zero();
+  int point = 0;  ///< The grid point (two presentations per point, at two azimuths).
+  bool detected = false;
+  std::string refused;  ///< Why the detector refused the image; empty when detected.
+  Eigen::Vector2d tip_px = Eigen::Vector2d::Zero();
+  /// The fit's residual in plan at the tip's height [mm]; 0 when not detected.
+  double residual_mm = 0.0;
+  bool inlier = false;
+};
+
 struct OverheadCalibrationResult {
   storage::Calibration calibration;  ///< As stored.
+  std::vector<OverheadPresentationRecord> presentations;
+  int detected = 0;
+  int inliers = 0;
+  double rms_residual_px = 0.0;
+  double rms_residual_mm = 0.0;  ///< In plan at the tips' heights.
+  double max_residual_mm = 0.0;
 };
 
 struct VerifyCalibrationRequest {

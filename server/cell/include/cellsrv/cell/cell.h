@@ -242,6 +242,11 @@ class Cell {
   /// to it.
   OperationSnapshot StartCalibrateTool(const ToolCalibrationRequest& request,
                                        const CommandContext& command);
+  /// The overhead camera's model of the table plane: the tool tip (of the active tool
+  /// calibration) presented at a grid of points (holds the robot and the overhead camera);
+  /// result OverheadCalibrationResult.
+  OperationSnapshot StartCalibrateOverheadCamera(const OverheadCalibrationRequest& request,
+                                                 const CommandContext& command);
   /// The re-check of a laser or tool calibration; result VerifyCalibrationResult. Stores
   /// nothing.
   OperationSnapshot StartVerifyCalibration(const VerifyCalibrationRequest& request,

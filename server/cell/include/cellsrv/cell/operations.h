@@ -61,7 +61,10 @@ struct OperationSnapshot {
   std::string cancel_reason;
   bool done = false;
   std::optional<OperationError> error;  ///< Set when done and failed (CANCELLED if cancelled).
-  std::any response;  ///< Set when done and succeeded: the body's result, of `result_type`.
+  /// Set when done and succeeded: the body's result, of `result_type`. Shared by every snapshot,
+  /// never changed: a calibration's result holds its sweeps' data, and Get() and List() copy
+  /// snapshots under the manager's lock.
+  std::shared_ptr<const std::any> response;
   std::type_index result_type = typeid(void);
   std::uint64_t version = 0;  ///< Increases with every change.
 
