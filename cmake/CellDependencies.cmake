@@ -8,6 +8,7 @@ find_package(SQLite3 REQUIRED)
 find_package(SQLiteCpp REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(tomlplusplus REQUIRED)
+find_package(jsoncpp 1.9 CONFIG REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 # The mock cell's ray casting (drivers/sim/scene).
 find_package(embree 3 REQUIRED)

@@ -17,6 +17,8 @@ packages=(
   libembree-dev
   # logging, configuration, command lines, storage
   libspdlog-dev libfmt-dev libtomlplusplus-dev libcli11-dev libsqlite3-dev libsqlitecpp-dev sqlite3
+  # the edge models' stored form (JSON)
+  libjsoncpp-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # Python client

@@ -15,7 +15,9 @@ add_library(cellsrv_api STATIC
   src/sensor_service.cpp
   src/server.cpp
   src/service_context.cpp
-  src/status.cpp)
+  src/status.cpp
+  src/teaching_service.cpp
+  src/convert_teaching.cpp)
 cell_project_target(cellsrv_api)
 target_include_directories(cellsrv_api PUBLIC
   "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")

@@ -12,11 +12,13 @@ add_library(cellsrv_cell STATIC
   src/lease.cpp
   src/motion.cpp
   src/operations.cpp
-  src/paired_scans.cpp)
+  src/paired_scans.cpp
+  src/teaching.cpp
+  src/teaching_coarse.cpp)
 cell_project_target(cellsrv_cell)
 target_include_directories(cellsrv_cell
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
   PRIVATE "${CMAKE_CURRENT_BINARY_DIR}/generated")
 target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers cellsrv_calibration
-  cellsrv_vision Threads::Threads
+  cellsrv_teaching cellsrv_vision Threads::Threads
   PRIVATE spdlog::spdlog fmt::fmt)

@@ -2,6 +2,7 @@
 # gRPC services in process against the mock cell (api/) and the process configuration (app/).
 # mock_cell_fixture.h is shared by api/.
 add_subdirectory(calibration)
+add_subdirectory(teaching)
 add_subdirectory(vision)
 add_subdirectory(cell)
 add_subdirectory(api)

@@ -10,6 +10,7 @@
 #include "cellsrv/api/operations_service.h"
 #include "cellsrv/api/robot_service.h"
 #include "cellsrv/api/sensor_service.h"
+#include "cellsrv/api/teaching_service.h"
 
 namespace cellsrv::api {
 
@@ -19,6 +20,7 @@ OperationResults ApiServer::StandardResults() {
   RobotServiceImpl::RegisterResults(results);
   SensorServiceImpl::RegisterResults(results);
   CalibrationServiceImpl::RegisterResults(results);
+  TeachingServiceImpl::RegisterResults(results);
   return results;
 }
 
@@ -32,11 +34,13 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   robot_service_ = std::make_unique<RobotServiceImpl>(context);
   sensor_service_ = std::make_unique<SensorServiceImpl>(context);
   calibration_service_ = std::make_unique<CalibrationServiceImpl>(context);
+  teaching_service_ = std::make_unique<TeachingServiceImpl>(context);
   operations_service_ = std::make_unique<OperationsServiceImpl>(context);
   health_service_ = std::make_unique<HealthServiceImpl>(std::set<std::string>{
       cell::v1::CellService::service_full_name(), cell::v1::RobotService::service_full_name(),
       cell::v1::SensorService::service_full_name(),
       cell::v1::CalibrationService::service_full_name(),
+      cell::v1::TeachingService::service_full_name(),
       cell::v1::OperationsService::service_full_name()});
   for (const auto& make : extra_services) extra_services_.push_back(make(context));
 
@@ -49,6 +53,7 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   builder.RegisterService(robot_service_.get());
   builder.RegisterService(sensor_service_.get());
   builder.RegisterService(calibration_service_.get());
+  builder.RegisterService(teaching_service_.get());
   builder.RegisterService(operations_service_.get());
   builder.RegisterService(health_service_.get());
   for (const auto& service : extra_services_) builder.RegisterService(service.get());

@@ -34,6 +34,7 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"calibrate_tool", typeid(ToolCalibrationResult)},
       {"calibrate_overhead_camera", typeid(OverheadCalibrationResult)},
       {"verify_calibration", typeid(VerifyCalibrationResult)},
+      {"teach_coarse_path", typeid(CoarseTeachResult)},
   };
   return kinds;
 }

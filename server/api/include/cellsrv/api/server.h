@@ -23,6 +23,7 @@ class CellServiceImpl;
 class RobotServiceImpl;
 class SensorServiceImpl;
 class CalibrationServiceImpl;
+class TeachingServiceImpl;
 class OperationsServiceImpl;
 class HealthServiceImpl;
 
@@ -65,6 +66,7 @@ class ApiServer {
   std::unique_ptr<RobotServiceImpl> robot_service_;
   std::unique_ptr<SensorServiceImpl> sensor_service_;
   std::unique_ptr<CalibrationServiceImpl> calibration_service_;
+  std::unique_ptr<TeachingServiceImpl> teaching_service_;
   std::unique_ptr<OperationsServiceImpl> operations_service_;
   std::unique_ptr<HealthServiceImpl> health_service_;
   std::vector<std::unique_ptr<grpc::Service>> extra_services_;

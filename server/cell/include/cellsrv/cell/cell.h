@@ -27,6 +27,7 @@
 #include "cellsrv/cell/lease.h"
 #include "cellsrv/cell/operations.h"
 #include "cellsrv/cell/paired_scans.h"
+#include "cellsrv/cell/teaching.h"
 #include "cellsrv/drivers/camera.h"
 #include "cellsrv/drivers/profile_scanner.h"
 #include "cellsrv/drivers/robot.h"
@@ -256,6 +257,23 @@ class Cell {
   storage::Calibration ActivateCalibration(const std::string& id, const CommandContext& command);
   const CalibrationSetup& calibration_setup() const { return options_.calibration; }
 
+  // --- Teaching (server/cell/src/teaching.cpp, docs/teaching.md). ---
+
+  /// Learns an edge model from the request's profile (or the scanner's latest) and stores it.
+  /// kInvalidArgument for a bad region, id or profile; kNotFound NO_PROFILE before the first
+  /// profile; kFailedPrecondition FEATURE_NOT_LEARNED when the region does not show the type;
+  /// kAlreadyExists for a taken id. Needs no lease: it moves nothing.
+  EdgeModelRecord CreateEdgeModel(const CreateEdgeModelRequest& request);
+  /// A stored edge model, parsed (kNotFound; kInternal EDGE_MODEL_CORRUPT if unreadable).
+  EdgeModelRecord GetEdgeModel(const std::string& id);
+  /// Locates a stored edge model in the request's profile (or the scanner's latest). Not found,
+  /// ambiguous and out of range are results; a bad profile or window is kInvalidArgument.
+  LocateEdgeResult LocateEdge(const LocateEdgeRequest& request);
+  /// Validates and starts automatic coarse teaching (holds the robot and the scanner; needs an
+  /// active laser calibration); result CoarseTeachResult, a coarse path stored.
+  OperationSnapshot StartTeachCoarsePath(const CoarseTeachRequest& request,
+                                         const CommandContext& command);
+
   /// Starts an online copy of the database into data_dir/backups/<backup_id>.sqlite3. An empty
   /// id becomes "cell-YYYYMMDD-HHMMSS". Throws kInvalidArgument (field `backup_id`) for a bad id
   /// and kAlreadyExists when that file exists.
@@ -294,6 +312,9 @@ class Cell {
   // Stores a procedure's calibration (active unless keep_current) and, for an active tool
   // calibration, sets the controller's tool.
   storage::Calibration StoreCalibration(const storage::Calibration& calibration, bool keep_current);
+  // One profile snapshot with its latched pose, inside an operation holding the scanner
+  // (kDeadlineExceeded POSE_TIMEOUT when the pose does not come).
+  ScanSample SnapshotWithPose(OperationContext& context);
   // The tool calibration's camera servo on the held robot and tool cameras.
   ToolServo MakeToolServo(OperationContext& context);
   VerifyCalibrationResult VerifyLaser(OperationContext& context,

@@ -1,0 +1,46 @@
+#pragma once
+
+// cell.v1.TeachingService: the edge models (create from a profile, get, list, delete),
+// locating one in a profile, coarse teaching (an operation that moves the robot; the lease id
+// comes from the request metadata) and the taught paths (get, list, delete).
+
+#include "cell/v1/teaching_service.grpc.pb.h"
+#include "cellsrv/api/service_context.h"
+
+namespace cellsrv::api {
+
+class TeachingServiceImpl final : public cell::v1::TeachingService::Service {
+ public:
+  explicit TeachingServiceImpl(const ServiceContext& context) : ctx_(context) {}
+  /// The result types of the operations this service starts.
+  static void RegisterResults(OperationResults& results);
+
+  grpc::Status CreateEdgeModel(grpc::ServerContext* context,
+                               const cell::v1::CreateEdgeModelRequest* request,
+                               cell::v1::CreateEdgeModelResponse* response) override;
+  grpc::Status GetEdgeModel(grpc::ServerContext* context,
+                            const cell::v1::GetEdgeModelRequest* request,
+                            cell::v1::GetEdgeModelResponse* response) override;
+  grpc::Status ListEdgeModels(grpc::ServerContext* context,
+                              const cell::v1::ListEdgeModelsRequest* request,
+                              cell::v1::ListEdgeModelsResponse* response) override;
+  grpc::Status DeleteEdgeModel(grpc::ServerContext* context,
+                               const cell::v1::DeleteEdgeModelRequest* request,
+                               cell::v1::DeleteEdgeModelResponse* response) override;
+  grpc::Status LocateEdge(grpc::ServerContext* context, const cell::v1::LocateEdgeRequest* request,
+                          cell::v1::LocateEdgeResponse* response) override;
+  grpc::Status TeachCoarsePath(grpc::ServerContext* context,
+                               const cell::v1::TeachCoarsePathRequest* request,
+                               cell::v1::TeachCoarsePathResponse* response) override;
+  grpc::Status GetPath(grpc::ServerContext* context, const cell::v1::GetPathRequest* request,
+                       cell::v1::GetPathResponse* response) override;
+  grpc::Status ListPaths(grpc::ServerContext* context, const cell::v1::ListPathsRequest* request,
+                         cell::v1::ListPathsResponse* response) override;
+  grpc::Status DeletePath(grpc::ServerContext* context, const cell::v1::DeletePathRequest* request,
+                          cell::v1::DeletePathResponse* response) override;
+
+ private:
+  ServiceContext ctx_;
+};
+
+}  // namespace cellsrv::api

@@ -1,0 +1,230 @@
+#include "cellsrv/api/convert_teaching.h"
+
+#include <cmath>
+#include <limits>
+
+#include <fmt/format.h>
+
+#include "cellsrv/api/convert_geometry.h"
+#include "cellsrv/api/convert_sensor.h"
+#include "cellsrv/api/status.h"
+#include "cellsrv/drivers/units.h"
+#include "cellsrv/storage/calibration_repository.h"
+#include "cellsrv/storage/edge_model_repository.h"
+
+namespace cellsrv::api {
+
+teaching::EdgeType EdgeTypeFromProto(cell::v1::EdgeType type, const std::string& field) {
+  switch (type) {
+    case cell::v1::EDGE_TYPE_CORNER:
+      return teaching::EdgeType::kCorner;
+    case cell::v1::EDGE_TYPE_FILLET:
+      return teaching::EdgeType::kFillet;
+    case cell::v1::EDGE_TYPE_STEP:
+      return teaching::EdgeType::kStep;
+    case cell::v1::EDGE_TYPE_GROOVE:
+      return teaching::EdgeType::kGroove;
+    case cell::v1::EDGE_TYPE_LAP:
+      return teaching::EdgeType::kLap;
+    case cell::v1::EDGE_TYPE_UNSPECIFIED:
+      throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                  fmt::format("{} is required: CORNER, FILLET, STEP, GROOVE or LAP", field), field);
+    default:
+      break;
+  }
+  throw Error(ErrorCode::kInvalidArgument, "INVALID_ENUM_VALUE",
+              fmt::format("{} = {} is not an EdgeType", field, static_cast<int>(type)), field);
+}
+
+cell::v1::EdgeType ToProto(teaching::EdgeType type) {
+  switch (type) {
+    case teaching::EdgeType::kCorner:
+      return cell::v1::EDGE_TYPE_CORNER;
+    case teaching::EdgeType::kFillet:
+      return cell::v1::EDGE_TYPE_FILLET;
+    case teaching::EdgeType::kStep:
+      return cell::v1::EDGE_TYPE_STEP;
+    case teaching::EdgeType::kGroove:
+      return cell::v1::EDGE_TYPE_GROOVE;
+    case teaching::EdgeType::kLap:
+      return cell::v1::EDGE_TYPE_LAP;
+  }
+  return cell::v1::EDGE_TYPE_UNSPECIFIED;
+}
+
+Profile ProfileFromProto(const cell::v1::Profile& p, const std::string& field) {
+  const int n = p.y_mm_size();
+  if (p.z_mm_size() != n || p.valid_size() != n ||
+      (p.intensity_size() != 0 && p.intensity_size() != n)) {
+    throw Error(ErrorCode::kInvalidArgument, "INVALID_PROFILE",
+                fmt::format("{}: y_mm ({}), z_mm ({}) and valid ({}) must be as long, and "
+                            "intensity ({}) as long or empty",
+                            field, n, p.z_mm_size(), p.valid_size(), p.intensity_size()),
+                field);
+  }
+  Profile out;
+  out.sequence = p.sequence();
+  out.exposure_start = CellTime(std::chrono::seconds(p.exposure_start_cell_time().seconds()) +
+                                std::chrono::nanoseconds(p.exposure_start_cell_time().nanos()));
+  out.exposure_end = CellTime(std::chrono::seconds(p.exposure_end_cell_time().seconds()) +
+                              std::chrono::nanoseconds(p.exposure_end_cell_time().nanos()));
+  out.points_mm.resize(static_cast<std::size_t>(n));
+  out.valid.resize(static_cast<std::size_t>(n));
+  out.intensity.assign(static_cast<std::size_t>(n), 0.0f);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (int i = 0; i < n; ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    const bool valid = p.valid(i);
+    if (valid && !(std::isfinite(p.y_mm(i)) && std::isfinite(p.z_mm(i)))) {
+      throw Error(ErrorCode::kInvalidArgument, "NOT_FINITE",
+                  fmt::format("{}: point {} is valid but not finite", field, i), field);
+    }
+    out.valid[k] = valid ? 1 : 0;
+    out.points_mm[k] = valid ? Eigen::Vector2d(p.y_mm(i), p.z_mm(i)) : Eigen::Vector2d(nan, nan);
+    if (p.intensity_size() == n && valid) out.intensity[k] = p.intensity(i);
+  }
+  return out;
+}
+
+cell::v1::EdgeModel ToProto(const EdgeModelRecord& record, bool with_profile) {
+  cell::v1::EdgeModel out;
+  const teaching::EdgeModel& m = record.model;
+  out.set_name(storage::EdgeModelRepository::ResourceName(record.stored.id));
+  out.set_display_name(record.stored.display_name);
+  out.set_type(ToProto(m.type));
+  out.set_convex(m.convex());
+  out.set_feature_angle_deg(RadToDeg(m.feature_angle_rad()));
+  out.set_fillet_radius_mm(m.fillet_radius_mm);
+  out.set_height_mm(m.height_mm);
+  out.set_width_mm(m.width_mm);
+  out.set_sample_noise_mm(m.sample_noise_mm);
+  out.set_sample_y_mm(m.sample_point_mm.x());
+  out.set_sample_z_mm(m.sample_point_mm.y());
+  out.set_sample_orientation_deg(RadToDeg(m.sample_orientation_rad));
+  if (with_profile && record.sample.size() > 0) {
+    *out.mutable_sample_profile() = ToProto(record.sample);
+  }
+  out.set_produced_by(record.stored.produced_by);
+  *out.mutable_create_time() =
+      ToProto(SystemTime(std::chrono::microseconds(record.stored.create_time_us)));
+  return out;
+}
+
+cell::v1::LocateEdgeResponse ToProto(const LocateEdgeResult& result) {
+  cell::v1::LocateEdgeResponse out;
+  const teaching::EdgeLocateResult& r = result.located;
+  switch (r.status) {
+    case teaching::EdgeStatus::kOk:
+      out.set_status(cell::v1::EDGE_LOCATE_STATUS_FOUND);
+      break;
+    case teaching::EdgeStatus::kAmbiguous:
+      out.set_status(cell::v1::EDGE_LOCATE_STATUS_AMBIGUOUS);
+      break;
+    case teaching::EdgeStatus::kOutOfRange:
+      out.set_status(cell::v1::EDGE_LOCATE_STATUS_OUT_OF_RANGE);
+      break;
+    default:
+      out.set_status(cell::v1::EDGE_LOCATE_STATUS_NOT_FOUND);
+      break;
+  }
+  out.set_message(r.failure_message);
+  if (r.ok()) {
+    out.set_point_y_mm(r.point_mm.x());
+    out.set_point_z_mm(r.point_mm.y());
+    out.set_orientation_deg(RadToDeg(r.orientation_rad));
+    out.set_score(r.score);
+  }
+  for (const teaching::EdgeCandidate& c : r.candidates) {
+    cell::v1::EdgeCandidate* q = out.add_candidates();
+    q->set_y_mm(c.point_mm.x());
+    q->set_z_mm(c.point_mm.y());
+    q->set_orientation_deg(RadToDeg(c.orientation_rad));
+    q->set_score(c.score);
+    q->set_in_range(c.in_range);
+    q->set_rms_residual_mm(c.rms_residual_mm);
+  }
+  out.set_profile_sequence(result.profile_sequence);
+  return out;
+}
+
+CoarseTeachRequest FromProto(const cell::v1::TeachCoarsePathRequest& r) {
+  CoarseTeachRequest out;
+  out.path_id = r.path_id();
+  out.display_name = r.display_name();
+  if (r.edge_model().empty()) {
+    throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                "edge_model is required: \"edgeModels/{edge_model}\"", "edge_model");
+  }
+  out.edge_model_id = ParseResourceName(r.edge_model(), "edgeModels", "edge_model");
+  if (r.has_start_tool_pose())
+    out.start_T_base_tool = FromProto(r.start_tool_pose(), "start_tool_pose");
+  switch (r.direction()) {
+    case cell::v1::TRAVEL_DIRECTION_UNSPECIFIED:
+    case cell::v1::TRAVEL_DIRECTION_PLUS_X:
+      out.direction = 1;
+      break;
+    case cell::v1::TRAVEL_DIRECTION_MINUS_X:
+      out.direction = -1;
+      break;
+    default:
+      throw Error(
+          ErrorCode::kInvalidArgument, "INVALID_ENUM_VALUE",
+          fmt::format("direction = {} is not a TravelDirection", static_cast<int>(r.direction())),
+          "direction");
+  }
+  const auto or_default = [](double value, double fallback, const char* field) {
+    if (!std::isfinite(value)) {
+      throw Error(ErrorCode::kInvalidArgument, "NOT_FINITE",
+                  fmt::format("{} must be finite", field), field);
+    }
+    return value == 0.0 ? fallback : value;
+  };
+  out.spacing_mm = or_default(r.spacing_mm(), out.spacing_mm, "spacing_mm");
+  out.max_length_mm = or_default(r.max_length_mm(), out.max_length_mm, "max_length_mm");
+  out.step_speed_fraction =
+      or_default(r.step_speed_fraction(), out.step_speed_fraction, "step_speed_fraction");
+  return out;
+}
+
+cell::v1::Path ToProto(const storage::Path& path, const std::vector<Pose>* poses) {
+  cell::v1::Path out;
+  out.set_name(storage::PathRepository::ResourceName(path.id));
+  out.set_display_name(path.display_name);
+  out.set_kind(path.kind == storage::PathKind::kCoarse ? cell::v1::PATH_KIND_COARSE
+                                                       : cell::v1::PATH_KIND_FINE);
+  out.set_edge_model(storage::EdgeModelRepository::ResourceName(path.edge_model_id));
+  for (const std::string& id : path.calibration_ids) {
+    out.add_calibrations(storage::CalibrationRepository::ResourceName(id));
+  }
+  out.set_produced_by(path.produced_by);
+  *out.mutable_create_time() = ToProto(SystemTime(std::chrono::microseconds(path.create_time_us)));
+  out.set_pose_count(path.pose_count);
+  out.set_length_mm(path.length_mm);
+  if (poses != nullptr) {
+    for (const Pose& p : *poses) *out.add_feature_poses() = ToProto(p);
+  }
+  return out;
+}
+
+cell::v1::TeachCoarsePathResult ToProto(const CoarseTeachResult& result) {
+  cell::v1::TeachCoarsePathResult out;
+  *out.mutable_path() = ToProto(result.path, nullptr);
+  for (const CoarsePathPoint& p : result.points) {
+    cell::v1::CoarsePathPoint* q = out.add_points();
+    *q->mutable_position_mm() = ToProtoVector(p.position_mm);
+    q->set_normal_x(p.normal.x());
+    q->set_normal_y(p.normal.y());
+    q->set_normal_z(p.normal.z());
+    q->set_profile_sequence(p.profile_sequence);
+    q->set_score(p.score);
+    q->set_candidates(p.candidates);
+    q->set_prediction_error_mm(p.prediction_error_mm);
+  }
+  out.set_stop_reason(result.stop_reason);
+  out.set_stop_detail(result.stop_detail);
+  out.set_length_mm(result.length_mm);
+  *out.mutable_cell_time() = ToProtoDuration(SecondsToDuration(result.cell_time_s));
+  return out;
+}
+
+}  // namespace cellsrv::api

@@ -1,0 +1,95 @@
+#pragma once
+
+// Teaching's requests and results in the core's units (mm, rad): the edge models, learned from
+// a laser profile and kept in storage (docs/teaching.md). The algorithms are server/teaching's;
+// the Cell picks the profile (given, or the scanner's latest), stores and loads.
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "cellsrv/drivers/pose.h"
+#include "cellsrv/drivers/profile_scanner.h"
+#include "cellsrv/storage/edge_model_repository.h"
+#include "cellsrv/storage/path_repository.h"
+#include "cellsrv/teaching/edge_model.h"
+
+namespace cellsrv {
+
+struct CreateEdgeModelRequest {
+  std::string edge_model_id;  ///< Empty: generated ("edge-YYYYMMDD-HHMMSS[-N]").
+  std::string display_name;   ///< Empty: the id.
+  teaching::EdgeType type = teaching::EdgeType::kFillet;
+  /// The region of the profile holding the feature [mm, laser y]; y_max > y_min.
+  double region_y_min_mm = 0.0;
+  double region_y_max_mm = 0.0;
+  std::optional<Profile> profile;  ///< Unset: the scanner's latest.
+};
+
+/// A stored edge model with its parsed form.
+struct EdgeModelRecord {
+  storage::EdgeModel stored;
+  teaching::EdgeModel model;
+  /// The sample profile (empty in List results, which leave it out).
+  Profile sample;
+};
+
+struct LocateEdgeRequest {
+  std::string edge_model_id;
+  std::optional<Profile> profile;  ///< Unset: the scanner's latest.
+  /// Search window in laser y [mm]; unset: the whole profile.
+  std::optional<double> search_y_min_mm;
+  std::optional<double> search_y_max_mm;
+};
+
+struct LocateEdgeResult {
+  teaching::EdgeLocateResult located;
+  std::uint64_t profile_sequence = 0;
+};
+
+/// Automatic coarse teaching, stop and look: from a start pose, step along the feature by
+/// `spacing_mm`, predicting the next point from the recent ones and turning the laser plane
+/// perpendicular to the predicted tangent; stop when the feature is lost, the path closes on
+/// itself or `max_length_mm` is reached.
+struct CoarseTeachRequest {
+  std::string path_id;  ///< Empty: generated ("coarse-YYYYMMDD-HHMMSS[-N]").
+  std::string display_name;
+  std::string edge_model_id;  ///< Required.
+  /// Where the laser first looks, as a tool pose; unset: where the robot is.
+  std::optional<Pose> start_T_base_tool;
+  /// +1: travel along the laser's +x; -1: along its -x.
+  int direction = 1;
+  double spacing_mm = 10.0;       ///< [1, 50].
+  double max_length_mm = 2000.0;  ///< (0, 10000].
+  /// Speed of the steps between looks (joint moves: the laser measures only at rest, and a
+  /// straight line through a bend's turn can cross a wrist singularity), (0, 1] of each
+  /// joint's maximum.
+  double step_speed_fraction = 0.25;
+};
+
+/// One point of a coarse path as it was seen.
+struct CoarsePathPoint {
+  Eigen::Vector3d position_mm = Eigen::Vector3d::Zero();  ///< Base, nominal coordinates.
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();      ///< Out of the surface.
+  std::uint64_t profile_sequence = 0;
+  Eigen::Isometry3d T_base_wrist = Eigen::Isometry3d::Identity();  ///< Latched (nominal).
+  double score = 0.0;
+  int candidates = 0;  ///< More than 1: resolved by the nearest to the prediction.
+  /// How far the point was from the prediction [mm] (0 for the first).
+  double prediction_error_mm = 0.0;
+};
+
+struct CoarseTeachResult {
+  storage::Path path;  ///< As stored (kCoarse).
+  std::vector<CoarsePathPoint> points;
+  /// Why it stopped: "feature lost", "path closed", "length limit", "out of reach".
+  std::string stop_reason;
+  std::string stop_detail;  ///< The figures behind it.
+  double length_mm = 0.0;
+  double cell_time_s = 0.0;  ///< Cell time of the whole teach.
+};
+
+}  // namespace cellsrv

@@ -1,0 +1,321 @@
+// Automatic coarse teaching, stop and look (docs/teaching.md "Coarse paths"): the laser looks
+// at the feature, the edge model locates it, the active laser calibration takes it into the
+// base frame; the next point is predicted from the recent ones and the laser is put there with
+// its plane perpendicular to the predicted tangent, until the feature is lost, the path closes
+// or the length limit is reached. The points become a coarse path.
+
+#include <cmath>
+
+#include <fmt/chrono.h>
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "cell_internal.h"
+#include "cellsrv/cell/cell.h"
+#include "cellsrv/storage/calibration_repository.h"
+#include "cellsrv/storage/database.h"
+#include "cellsrv/storage/errors.h"
+#include "cellsrv/teaching/coarse_path.h"
+
+namespace cellsrv {
+
+namespace {
+
+void CheckRange(bool ok, const char* field, const std::string& message) {
+  if (!ok) throw Error(ErrorCode::kInvalidArgument, "INVALID_ARGUMENT", message, field);
+}
+
+// The candidate nearest to where the laser was put to see the prediction (the sample's place
+// in the laser plane), among those in range; the result's best when it found one outright.
+const teaching::EdgeCandidate* Nearest(const teaching::EdgeLocateResult& r,
+                                       const Eigen::Vector2d& expected) {
+  const teaching::EdgeCandidate* best = nullptr;
+  for (const teaching::EdgeCandidate& c : r.candidates) {
+    if (!c.in_range) continue;
+    if (best == nullptr ||
+        (c.point_mm - expected).squaredNorm() < (best->point_mm - expected).squaredNorm()) {
+      best = &c;
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+ScanSample Cell::SnapshotWithPose(OperationContext& context) {
+  context.ThrowIfCancelled("the profile");
+  ProfileScanner& scanner = hardware_->scanner();
+  if (scanner.state() != Lifecycle::kActive) {
+    throw Error(
+        ErrorCode::kUnavailable, "SCANNER_FAULT",
+        fmt::format("the scanner is {}{}; nothing was stored", LifecycleName(scanner.state()),
+                    scanner.fault_reason().empty() ? "" : " (" + scanner.fault_reason() + ")"));
+  }
+  const Profile profile = scanner.Snapshot();
+  paired_scans_->AddSnapshot(profile);
+  const auto wall_bound =
+      std::chrono::steady_clock::now() +
+      std::chrono::duration_cast<std::chrono::steady_clock::duration>(options_.scans.pose_timeout) +
+      std::chrono::seconds(5);
+  std::optional<ScanSample> sample = paired_scans_->WaitForSequence(profile.sequence, wall_bound);
+  if (!sample || !sample->pose) {
+    throw Error(ErrorCode::kDeadlineExceeded, "POSE_TIMEOUT",
+                fmt::format("the pose latched for profile {} did not arrive within the pose "
+                            "timeout",
+                            profile.sequence));
+  }
+  return std::move(*sample);
+}
+
+OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
+                                             const CommandContext& command) {
+  CheckRange(
+      request.direction == 1 || request.direction == -1, "direction",
+      fmt::format("direction must be +1 or -1 (the laser's +x or -x), got {}", request.direction));
+  CheckRange(
+      std::isfinite(request.spacing_mm) && request.spacing_mm >= 1.0 && request.spacing_mm <= 50.0,
+      "spacing_mm", fmt::format("spacing_mm must be 1 to 50, got {}", request.spacing_mm));
+  CheckRange(std::isfinite(request.max_length_mm) && request.max_length_mm > 0.0 &&
+                 request.max_length_mm <= 10000.0,
+             "max_length_mm",
+             fmt::format("max_length_mm must be in (0, 10000], got {}", request.max_length_mm));
+  CheckRange(
+      std::isfinite(request.step_speed_fraction) && request.step_speed_fraction > 0.0 &&
+          request.step_speed_fraction <= 1.0,
+      "step_speed_fraction",
+      fmt::format("step_speed_fraction must be in (0, 1], got {}", request.step_speed_fraction));
+  if (request.edge_model_id.empty()) {
+    throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                "edge_model is required: the model that finds the feature", "edge_model");
+  }
+  if (!request.path_id.empty() && !storage::IsValidResourceId(request.path_id)) {
+    throw Error(ErrorCode::kInvalidArgument, "INVALID_ID",
+                fmt::format("path_id \"{}\" must match [a-z][a-z0-9-]{{0,62}}", request.path_id),
+                "path_id");
+  }
+  const EdgeModelRecord model = GetEdgeModel(request.edge_model_id);
+  const storage::Calibration laser = WithDatabase([&](storage::Database& db) {
+    try {
+      return storage::CalibrationRepository(db).GetActive(storage::CalibrationKind::kLaser);
+    } catch (const storage::NotFoundError&) {
+      throw Error(ErrorCode::kFailedPrecondition, "NO_LASER_CALIBRATION",
+                  "teaching measures with the laser: calibrate it (CalibrateLaser) or activate a "
+                  "laser calibration first");
+    }
+  });
+  const std::string path_id = WithDatabase([&](storage::Database& db) {
+    storage::PathRepository paths(db);
+    const auto taken = [&](const std::string& id) {
+      try {
+        paths.Get(id);
+        return true;
+      } catch (const storage::NotFoundError&) {
+        return false;
+      }
+    };
+    if (!request.path_id.empty()) {
+      if (taken(request.path_id)) {
+        throw Error(ErrorCode::kAlreadyExists, "PATH_EXISTS",
+                    fmt::format("paths/{} exists already; choose another id", request.path_id),
+                    "path_id");
+      }
+      return request.path_id;
+    }
+    const std::string base = fmt::format(
+        "coarse-{:%Y%m%d-%H%M%S}",
+        fmt::gmtime(std::chrono::system_clock::to_time_t(std::chrono::system_clock::now())));
+    std::string id = base;
+    for (int n = 2; taken(id); ++n) id = fmt::format("{}-{}", base, n);
+    return id;
+  });
+  const bool detach = Detach(command);
+
+  std::lock_guard lock(devices_mutex_);
+  CheckCommand(command, "TeachCoarsePath", kRobotDevice);
+  CheckCommand(command, "TeachCoarsePath", kScannerDevice);
+  Robot& arm = hardware_->robot();
+  internal::CheckNotJogging(arm.ReadState());
+  if (hardware_->scanner().mode() == ScannerMode::kFreeRunning) {
+    throw Error(ErrorCode::kFailedPrecondition, "SCANNER_RUNNING",
+                "the scanner is free-running; stop it (StopProfileScanner) first");
+  }
+  if (request.start_T_base_tool) {
+    arm.CheckReachable(*request.start_T_base_tool).ThrowIfUnreachable();
+  }
+
+  return operations_.Start(
+      {.kind = "teach_coarse_path",
+       .target = storage::PathRepository::ResourceName(path_id),
+       .result_type = OperationResultType("teach_coarse_path"),
+       .devices = {kRobotDevice, kScannerDevice},
+       .lease_id = command.lease_id,
+       .detached = detach},
+      [this, request, model, laser, path_id](OperationContext& context) -> std::any {
+        Robot& robot = hardware_->robot();
+        const CellTime started = hardware_->clock().now();
+        const Eigen::Isometry3d T_wrist_laser = laser.T_wrist_x->ToIsometry();
+        const Eigen::Vector2d sample = model.model.sample_point_mm;
+        const double sample_orientation = model.model.sample_orientation_rad;
+        teaching::EdgeWorkspace workspace;
+        teaching::EdgeLocateResult located;
+        const teaching::EdgeSettings settings;
+
+        if (request.start_T_base_tool) {
+          context.ReportProgress("moving to the start", 0.0);
+          ApproachWrist(
+              context,
+              request.start_T_base_tool->ToIsometry() * robot.tool().ToIsometry().inverse(), 30.0);
+        }
+        WaitCellTime(context, robot_settle_time(), "the first look");
+
+        CoarseTeachResult result;
+        // Looks once: the point nearest to where the laser was put to see it, or nullopt.
+        const auto look = [&](std::string* why) -> std::optional<CoarsePathPoint> {
+          const ScanSample s = SnapshotWithPose(context);
+          teaching::LocateEdge(model.model, s.profile, settings, workspace, located);
+          const teaching::EdgeCandidate* c = nullptr;
+          if (located.ok() || located.status == teaching::EdgeStatus::kAmbiguous) {
+            c = Nearest(located, sample);
+          }
+          if (c == nullptr) {
+            *why = fmt::format("profile {}: {} ({})", s.profile.sequence,
+                               teaching::ToString(located.status), located.failure_message);
+            return std::nullopt;
+          }
+          CoarsePathPoint p;
+          p.profile_sequence = s.profile.sequence;
+          p.T_base_wrist = s.pose->T_base_wrist.ToIsometry();
+          const teaching::FeaturePoint f =
+              teaching::ToBase(p.T_base_wrist * T_wrist_laser, c->point_mm, c->orientation_rad);
+          p.position_mm = f.position_mm;
+          p.normal = f.normal;
+          p.score = c->score;
+          p.candidates = static_cast<int>(located.candidates.size());
+          return p;
+        };
+
+        std::string why;
+        std::optional<CoarsePathPoint> first = look(&why);
+        if (!first) {
+          throw Error(ErrorCode::kFailedPrecondition, "FEATURE_NOT_FOUND",
+                      fmt::format("the edge model edgeModels/{} does not find the feature at the "
+                                  "start: {}; nothing was stored",
+                                  request.edge_model_id, why));
+        }
+        result.points.push_back(*first);
+        // The travel direction at the start: the laser's x (or -x) as it looked.
+        const Eigen::Vector3d initial_tangent =
+            request.direction * (first->T_base_wrist * T_wrist_laser).linear().col(0);
+        std::vector<teaching::FeaturePoint> seen{{first->position_mm, first->normal}};
+        // Where the feature ends, the steps are halved (down to a quarter of the spacing) to
+        // come closer to the end before stopping.
+        double step = request.spacing_mm;
+        const auto lost = [&](std::string detail) {
+          if (step > 0.3 * request.spacing_mm) {
+            step *= 0.5;
+            return false;
+          }
+          result.stop_reason = "feature lost";
+          result.stop_detail = std::move(detail);
+          return true;
+        };
+        for (;;) {
+          context.ThrowIfCancelled("the coarse teaching");
+          if (result.length_mm + 0.5 * request.spacing_mm > request.max_length_mm) {
+            result.stop_reason = "length limit";
+            result.stop_detail = fmt::format("{:.1f} mm taught, limit {:.1f} mm", result.length_mm,
+                                             request.max_length_mm);
+            break;
+          }
+          const teaching::Prediction next = teaching::PredictNext(seen, initial_tangent, step);
+          const Eigen::Isometry3d T_base_laser =
+              teaching::LaserPoseFor(next.position_mm, request.direction * next.tangent,
+                                     next.normal, sample, sample_orientation);
+          const Eigen::Isometry3d T_base_wrist = T_base_laser * T_wrist_laser.inverse();
+          const Pose target = Pose::FromIsometry(T_base_wrist * robot.tool().ToIsometry());
+          const ReachabilityResult reach = robot.CheckReachable(target);
+          if (!reach.reachable) {
+            result.stop_reason = "out of reach";
+            result.stop_detail = fmt::format("the next look at ({:.1f}, {:.1f}, {:.1f}) mm: {}",
+                                             next.position_mm.x(), next.position_mm.y(),
+                                             next.position_mm.z(), reach.message);
+            break;
+          }
+          MoveWristTo(context, T_base_wrist, false, request.step_speed_fraction, "the step");
+          WaitCellTime(context, robot_settle_time(), "the look");
+          std::optional<CoarsePathPoint> p = look(&why);
+          if (!p) {
+            if (lost(why)) break;
+            continue;
+          }
+          p->prediction_error_mm = (p->position_mm - next.position_mm).norm();
+          // The normal was measured in a plane perpendicular to the predicted tangent; turn it
+          // to the tangent the new point shows (TransportNormal), or it lags behind the bends.
+          {
+            std::vector<teaching::FeaturePoint> with = seen;
+            with.push_back({p->position_mm, p->normal});
+            p->normal = teaching::TransportNormal(p->normal, next.tangent,
+                                                  teaching::TangentAtLast(with, initial_tangent));
+          }
+          if (p->prediction_error_mm > 0.5 * step) {
+            if (lost(fmt::format("profile {}: the feature found is {:.2f} mm from the "
+                                 "prediction, more than half the step",
+                                 p->profile_sequence, p->prediction_error_mm))) {
+              break;
+            }
+            continue;
+          }
+          result.length_mm += (p->position_mm - result.points.back().position_mm).norm();
+          result.points.push_back(*p);
+          seen.push_back({p->position_mm, p->normal});
+          const std::size_t n = result.points.size();
+          context.ReportProgress(
+              fmt::format("point {}, {:.0f} mm, score {:.2f}, cell time {:.1f} s", n,
+                          result.length_mm, p->score,
+                          ToSeconds(hardware_->clock().now() - started)),
+              std::min(90.0, 90.0 * result.length_mm / request.max_length_mm));
+          if (n >= 4 && (p->position_mm - result.points.front().position_mm).norm() <
+                            0.6 * request.spacing_mm) {
+            result.stop_reason = "path closed";
+            result.stop_detail =
+                fmt::format("point {} is {:.2f} mm from the first", n,
+                            (p->position_mm - result.points.front().position_mm).norm());
+            break;
+          }
+        }
+        if (result.points.size() < 2) {
+          throw Error(ErrorCode::kFailedPrecondition, "TOO_FEW_POINTS",
+                      fmt::format("the feature was found at the start only ({}: {}); nothing "
+                                  "was stored",
+                                  result.stop_reason, result.stop_detail));
+        }
+        context.ThrowIfCancelled("the coarse teaching");
+
+        std::vector<Eigen::Vector3d> positions;
+        for (const CoarsePathPoint& p : result.points) positions.push_back(p.position_mm);
+        const std::vector<Eigen::Vector3d> tangents = teaching::PolylineTangents(positions);
+        std::vector<Pose> poses;
+        for (std::size_t i = 0; i < positions.size(); ++i) {
+          poses.push_back(Pose::FromIsometry(
+              teaching::FeatureFrame(positions[i], tangents[i], result.points[i].normal)));
+          poses.back().orientation.normalize();
+        }
+        storage::Path path;
+        path.id = path_id;
+        path.display_name = request.display_name.empty() ? path_id : request.display_name;
+        path.kind = storage::PathKind::kCoarse;
+        path.edge_model_id = request.edge_model_id;
+        path.calibration_ids = {laser.id};
+        path.produced_by = "operations/" + context.operation_id();
+        context.ReportProgress("storing", 95.0);
+        result.path = WithDatabase(
+            [&](storage::Database& db) { return storage::PathRepository(db).Create(path, poses); });
+        result.cell_time_s = ToSeconds(hardware_->clock().now() - started);
+        spdlog::info("stored paths/{}: {} points, {:.1f} mm, stopped: {} ({})", path_id,
+                     result.points.size(), result.length_mm, result.stop_reason,
+                     result.stop_detail);
+        return result;
+      });
+}
+
+}  // namespace cellsrv

@@ -1,0 +1,387 @@
+// TeachingService's edge models against the mock cell: learned from a live profile of the
+// default part's fillet, stored and read back, located further along the edge and measured
+// against the part's true feature curve; bad requests refused naming the field.
+//
+// Figures are printed with "[figure]".
+
+#include <cstdio>
+#include <limits>
+
+#include <gtest/gtest.h>
+
+#include "cell/v1/teaching_service.grpc.pb.h"
+#include "cellsrv/api/convert_sensor.h"
+#include "mock_cell_fixture.h"
+
+namespace cellsrv::api::testing {
+namespace {
+
+namespace v1 = cell::v1;
+
+class TeachingTest : public MockCellApiTest {
+ protected:
+  TeachingTest() : MockCellApiTest(28, 10.0) {}
+
+  void SetUp() override {
+    MockCellApiTest::SetUp();
+    teaching_stub_ = v1::TeachingService::NewStub(channel_);
+    const sim::FilletedBlock block = sim::MakeFilletedBlock();
+    const Eigen::Isometry3d T_base_part =
+        mock_->Truth().T_world_base().inverse() * mock_->Truth().T_world_part();
+    for (const auto& p : block.feature_curve_part) feature_.push_back(T_base_part * p);
+    for (const auto& p : block.corner_curve_part) corner_.push_back(T_base_part * p);
+  }
+
+  CommandContext Command() const { return {lease_->lease_id(), false}; }
+
+  // Puts the laser 105 mm out along the fillet's bisector at the feature point `i`, its x along
+  // the edge (planned with the mounting drawing: the scanner is not calibrated here), and
+  // exposes one profile.
+  Profile LookAt(std::size_t i) {
+    const Eigen::Vector3d p = feature_[i];
+    const Eigen::Vector3d n = (corner_[i] - p).normalized();  // out of the block, bisecting
+    Eigen::Vector3d x = (feature_[i + 5] - feature_[i - 5]).normalized();
+    x = (x - x.dot(n) * n).normalized();
+    Eigen::Isometry3d T_base_laser = Eigen::Isometry3d::Identity();
+    T_base_laser.linear().col(0) = x;
+    T_base_laser.linear().col(2) = -n;
+    T_base_laser.linear().col(1) = (-n).cross(x);
+    T_base_laser.translation() = p + 105.0 * n;
+    const Eigen::Isometry3d T_wrist_laser =
+        Pose{Eigen::Vector3d(20.0, 0.0, 45.0), Eigen::Quaterniond::Identity()}.ToIsometry();
+    MoveRequest move;
+    move.target = Pose::FromIsometry(T_base_laser * T_wrist_laser.inverse() *
+                                     mock_->robot().tool().ToIsometry());
+    const auto op = cell_->StartMoveTo(move, Command());
+    const auto done = cell_->operations().WaitDone(
+        op.id, std::chrono::steady_clock::now() + std::chrono::minutes(2));
+    EXPECT_FALSE(done.error.has_value()) << done.error->message;
+    const CellTime until = cell_->now() + std::chrono::milliseconds(1500);  // settle
+    while (cell_->now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    return cell_->TriggerProfile(false, Command()).profile;
+  }
+
+  // Distance from a base point to the true feature polyline (0.1 mm apart, so the nearest
+  // segment is enough).
+  double DistanceToFeature(const Eigen::Vector3d& q) const {
+    double best = std::numeric_limits<double>::infinity();
+    for (std::size_t i = 0; i + 1 < feature_.size(); ++i) {
+      const Eigen::Vector3d a = feature_[i], d = feature_[i + 1] - a;
+      const double t = std::clamp((q - a).dot(d) / d.squaredNorm(), 0.0, 1.0);
+      best = std::min(best, (a + t * d - q).norm());
+    }
+    return best;
+  }
+
+  std::unique_ptr<v1::TeachingService::Stub> teaching_stub_;
+  std::vector<Eigen::Vector3d> feature_;
+  std::vector<Eigen::Vector3d> corner_;
+};
+
+TEST_F(TeachingTest, AFilletLearnedFromALiveProfileIsFoundAlongTheEdgeOnTheTrueCurve) {
+  const std::size_t start = 300;  // 30 mm along the edge
+  const Profile sample = LookAt(start);
+  ASSERT_GT(sample.num_valid(), 500u);
+
+  v1::CreateEdgeModelRequest create;
+  create.set_edge_model_id("fillet-r4");
+  create.set_display_name("default part's fillet");
+  create.set_type(v1::EDGE_TYPE_FILLET);
+  create.set_region_y_min_mm(-12.0);
+  create.set_region_y_max_mm(12.0);
+  v1::CreateEdgeModelResponse created;
+  {
+    grpc::ClientContext context;
+    const grpc::Status status = teaching_stub_->CreateEdgeModel(&context, create, &created);
+    ASSERT_TRUE(status.ok()) << status.error_message();
+  }
+  const v1::EdgeModel& model = created.edge_model();
+  std::printf(
+      "[figure] learned fillet: radius %.3f mm (true 4), angle %.2f deg (true 90), noise "
+      "%.4f mm\n",
+      model.fillet_radius_mm(), model.feature_angle_deg(), model.sample_noise_mm());
+  EXPECT_EQ(model.name(), "edgeModels/fillet-r4");
+  EXPECT_TRUE(model.convex());
+  EXPECT_NEAR(model.fillet_radius_mm(), 4.0, 0.3);
+  EXPECT_NEAR(model.feature_angle_deg(), 90.0, 2.0);
+  EXPECT_EQ(model.sample_profile().sequence(), sample.sequence);
+
+  // Stored: Get returns it with the sample profile, List without, a second create with the
+  // same id is ALREADY_EXISTS.
+  {
+    grpc::ClientContext context;
+    v1::GetEdgeModelRequest get;
+    get.set_name("edgeModels/fillet-r4");
+    v1::GetEdgeModelResponse got;
+    ASSERT_TRUE(teaching_stub_->GetEdgeModel(&context, get, &got).ok());
+    EXPECT_EQ(got.edge_model().fillet_radius_mm(), model.fillet_radius_mm());
+    EXPECT_EQ(got.edge_model().sample_profile().y_mm_size(), static_cast<int>(sample.size()));
+    grpc::ClientContext list_context;
+    v1::ListEdgeModelsResponse listed;
+    ASSERT_TRUE(teaching_stub_->ListEdgeModels(&list_context, {}, &listed).ok());
+    ASSERT_EQ(listed.edge_models_size(), 1);
+    EXPECT_FALSE(listed.edge_models(0).has_sample_profile());
+    grpc::ClientContext again_context;
+    v1::CreateEdgeModelResponse again;
+    EXPECT_EQ(teaching_stub_->CreateEdgeModel(&again_context, create, &again).error_code(),
+              grpc::StatusCode::ALREADY_EXISTS);
+  }
+
+  // Located in new profiles along the edge, and against the truth: the point in the laser
+  // plane through the physical laser pose at the trigger.
+  double worst = 0.0;
+  for (const std::size_t i : {std::size_t{600}, std::size_t{1300}, std::size_t{2400}}) {
+    const Profile profile = LookAt(i);
+    grpc::ClientContext context;
+    v1::LocateEdgeRequest locate;
+    locate.set_edge_model("edgeModels/fillet-r4");
+    v1::LocateEdgeResponse located;
+    ASSERT_TRUE(teaching_stub_->LocateEdge(&context, locate, &located).ok());
+    ASSERT_EQ(located.status(), v1::EDGE_LOCATE_STATUS_FOUND) << located.message();
+    EXPECT_EQ(located.profile_sequence(), profile.sequence);
+    const auto flange = mock_->Truth().T_base_wrist_at_trigger(profile.sequence);
+    ASSERT_TRUE(flange.has_value());
+    const Eigen::Vector3d q = *flange * mock_->Truth().T_wrist_laser() *
+                              Eigen::Vector3d(0.0, located.point_y_mm(), located.point_z_mm());
+    const double d = DistanceToFeature(q);
+    worst = std::max(worst, d);
+    std::printf(
+        "[figure] feature point %zu: %.4f mm from the true curve, orientation %.2f deg, "
+        "score %.3f, %d candidates\n",
+        i, d, located.orientation_deg(), located.score(), located.candidates_size());
+  }
+  // The sensor's 0.03 mm noise and the fillet's 16 facets (0.02 mm off the circle).
+  EXPECT_LT(worst, 0.05);
+
+  // A profile of the flat top face only has no fillet: not found, never a point.
+  {
+    v1::Profile flat = ToProto(sample);
+    for (int k = 0; k < flat.y_mm_size(); ++k) {
+      flat.set_z_mm(k, 100.0 + 0.01 * flat.y_mm(k));
+      flat.set_valid(k, true);
+    }
+    grpc::ClientContext context;
+    v1::LocateEdgeRequest locate;
+    locate.set_edge_model("edgeModels/fillet-r4");
+    *locate.mutable_profile() = flat;
+    v1::LocateEdgeResponse located;
+    ASSERT_TRUE(teaching_stub_->LocateEdge(&context, locate, &located).ok());
+    EXPECT_EQ(located.status(), v1::EDGE_LOCATE_STATUS_NOT_FOUND);
+    EXPECT_FALSE(located.message().empty());
+  }
+
+  // Deleted, it is gone.
+  grpc::ClientContext context;
+  v1::DeleteEdgeModelRequest del;
+  del.set_name("edgeModels/fillet-r4");
+  v1::DeleteEdgeModelResponse deleted;
+  ASSERT_TRUE(teaching_stub_->DeleteEdgeModel(&context, del, &deleted).ok());
+  grpc::ClientContext get_context;
+  v1::GetEdgeModelRequest get;
+  get.set_name("edgeModels/fillet-r4");
+  v1::GetEdgeModelResponse got;
+  EXPECT_EQ(teaching_stub_->GetEdgeModel(&get_context, get, &got).error_code(),
+            grpc::StatusCode::NOT_FOUND);
+}
+
+TEST_F(TeachingTest, BadRequestsAreRefusedNamingTheField) {
+  const auto field_of = [](const grpc::Status& status) { return status.error_message(); };
+  // No profile yet: NOT_FOUND NO_PROFILE.
+  {
+    grpc::ClientContext context;
+    v1::CreateEdgeModelRequest create;
+    create.set_type(v1::EDGE_TYPE_CORNER);
+    create.set_region_y_min_mm(-5.0);
+    create.set_region_y_max_mm(5.0);
+    v1::CreateEdgeModelResponse out;
+    const grpc::Status status = teaching_stub_->CreateEdgeModel(&context, create, &out);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::NOT_FOUND) << field_of(status);
+  }
+  const auto create_status = [&](v1::CreateEdgeModelRequest request) {
+    grpc::ClientContext context;
+    v1::CreateEdgeModelResponse out;
+    return teaching_stub_->CreateEdgeModel(&context, request, &out);
+  };
+  v1::CreateEdgeModelRequest base;
+  base.set_type(v1::EDGE_TYPE_CORNER);
+  base.set_region_y_min_mm(-5.0);
+  base.set_region_y_max_mm(5.0);
+  for (int k = 0; k < 100; ++k) {
+    base.mutable_profile()->add_y_mm(-10.0 + 0.2 * k);
+    base.mutable_profile()->add_z_mm(100.0);
+    base.mutable_profile()->add_valid(true);
+  }
+  auto unspecified = base;
+  unspecified.set_type(v1::EDGE_TYPE_UNSPECIFIED);
+  EXPECT_EQ(create_status(unspecified).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  auto undefined = base;
+  undefined.set_type(static_cast<v1::EdgeType>(77));
+  const grpc::Status undefined_status = create_status(undefined);
+  EXPECT_EQ(undefined_status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(undefined_status.error_message().find("77"), std::string::npos);
+  auto empty_region = base;
+  empty_region.set_region_y_max_mm(-5.0);
+  EXPECT_EQ(create_status(empty_region).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  auto ragged = base;
+  ragged.mutable_profile()->add_y_mm(1.0);
+  EXPECT_EQ(create_status(ragged).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  auto bad_id = base;
+  bad_id.set_edge_model_id("Bad Id");
+  EXPECT_EQ(create_status(bad_id).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  // A flat profile has no corner to learn: FAILED_PRECONDITION with the reason.
+  const grpc::Status flat = create_status(base);
+  EXPECT_EQ(flat.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << flat.error_message();
+
+  grpc::ClientContext context;
+  v1::LocateEdgeRequest locate;
+  v1::LocateEdgeResponse out;
+  EXPECT_EQ(teaching_stub_->LocateEdge(&context, locate, &out).error_code(),
+            grpc::StatusCode::INVALID_ARGUMENT);
+  grpc::ClientContext missing_context;
+  locate.set_edge_model("edgeModels/none");
+  EXPECT_EQ(teaching_stub_->LocateEdge(&missing_context, locate, &out).error_code(),
+            grpc::StatusCode::NOT_FOUND);
+}
+
+// Coarse teaching on the default part with the arm's kinematic errors off (its repeatability
+// and the scanner's defects on): the laser calibrated first, a fillet model learned at the
+// start of the edge, then stop and look at 10 mm along the whole edge.
+class CoarseTeachingTest : public TeachingTest {
+ protected:
+  void ConfigureMock(sim::MockCellConfig& config) override {
+    config.robot.kinematic_errors.link_length_sigma_mm = 0.0;
+    config.robot.kinematic_errors.twist_sigma_rad = 0.0;
+    config.robot.kinematic_errors.joint_zero_sigma_rad = 0.0;
+    config.robot.kinematic_errors.compliance_rad_per_nm.setZero();
+  }
+
+  // Waits for an operation through the API for up to `seconds` of wall time.
+  v1::Operation WaitDone(const std::string& name, int seconds = 900) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(seconds);
+    for (;;) {
+      const v1::Operation op = Wait(name);
+      if (op.done() || std::chrono::steady_clock::now() > deadline) return op;
+    }
+  }
+
+  v1::Operation TeachCoarse(const v1::TeachCoarsePathRequest& request, grpc::Status* status) {
+    grpc::ClientContext context;
+    Lease(context);
+    v1::TeachCoarsePathResponse response;
+    *status = teaching_stub_->TeachCoarsePath(&context, request, &response);
+    return response.operation();
+  }
+};
+
+TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
+  const std::size_t start = 60;  // 6 mm from the edge's start
+  LookAt(start);
+  v1::CreateEdgeModelRequest create;
+  create.set_edge_model_id("fillet");
+  create.set_type(v1::EDGE_TYPE_FILLET);
+  create.set_region_y_min_mm(-12.0);
+  create.set_region_y_max_mm(12.0);
+  {
+    grpc::ClientContext context;
+    v1::CreateEdgeModelResponse created;
+    const grpc::Status s = teaching_stub_->CreateEdgeModel(&context, create, &created);
+    ASSERT_TRUE(s.ok()) << s.error_message();
+  }
+  // Without a laser calibration teaching refuses before anything moves.
+  grpc::Status status;
+  v1::TeachCoarsePathRequest request;
+  request.set_edge_model("edgeModels/fillet");
+  TeachCoarse(request, &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << status.error_message();
+  EXPECT_NE(status.error_message().find("calibrate it"), std::string::npos)
+      << status.error_message();
+  auto bad = request;
+  bad.set_spacing_mm(0.5);
+  TeachCoarse(bad, &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << status.error_message();
+
+  const auto calibrating = cell_->StartCalibrateLaser({}, Command());
+  const auto calibrated = cell_->operations().WaitDone(
+      calibrating.id, std::chrono::steady_clock::now() + std::chrono::minutes(15));
+  ASSERT_FALSE(calibrated.error.has_value()) << calibrated.error->message;
+  LookAt(start);  // back to the start, where the teach begins
+
+  request.set_edge_model("edgeModels/fillet");
+  request.set_path_id("edge-coarse");
+  const v1::Operation started = TeachCoarse(request, &status);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const v1::Operation op = WaitDone(started.name());
+  ASSERT_TRUE(op.has_response()) << op.error().message();
+  v1::TeachCoarsePathResult result;
+  ASSERT_TRUE(op.response().UnpackTo(&result));
+
+  double worst = 0.0;
+  double sum = 0.0;
+  int ambiguous = 0;
+  for (const auto& p : result.points()) {
+    const double d = DistanceToFeature(
+        Eigen::Vector3d(p.position_mm().x_mm(), p.position_mm().y_mm(), p.position_mm().z_mm()));
+    worst = std::max(worst, d);
+    sum += d * d;
+    ambiguous += p.candidates() > 1 ? 1 : 0;
+  }
+  const double rms = std::sqrt(sum / std::max(1, result.points_size()));
+  const double cell_s = static_cast<double>(result.cell_time().seconds()) +
+                        1e-9 * static_cast<double>(result.cell_time().nanos());
+  // Where along the edge the last point is.
+  const auto& last = result.points(result.points_size() - 1).position_mm();
+  const Eigen::Vector3d end(last.x_mm(), last.y_mm(), last.z_mm());
+  std::size_t nearest = 0;
+  for (std::size_t i = 0; i < feature_.size(); ++i) {
+    if ((feature_[i] - end).norm() < (feature_[nearest] - end).norm()) nearest = i;
+  }
+  const double to_end_mm = 0.1 * static_cast<double>(feature_.size() - 1 - nearest);
+  std::printf(
+      "[figure] coarse teach: %d points over %.1f mm, stopped: %s (%s), %.1f mm before the "
+      "edge's end; %.4f mm RMS, %.4f mm max from the true curve; %d ambiguous; cell time %.1f s\n",
+      result.points_size(), result.length_mm(), result.stop_reason().c_str(),
+      result.stop_detail().c_str(), to_end_mm, rms, worst, ambiguous, cell_s);
+  EXPECT_EQ(result.stop_reason(), "feature lost");
+  // The whole 300 mm edge from 6 mm on, to within one spacing of its end.
+  EXPECT_GT(result.length_mm(), 300.0 - 6.0 - 10.0 - 1.0);
+  // Where the feature ends the steps are halved down to a quarter of the spacing: the last
+  // point within that of the last place the fillet shows whole (within a millimetre of the end).
+  EXPECT_LT(to_end_mm, 2.5 + 1.0);
+  EXPECT_LT(worst, 0.1);
+
+  // Stored as a coarse path with a pose per point, named with what it was taught with.
+  grpc::ClientContext context;
+  v1::GetPathRequest get;
+  get.set_name("paths/edge-coarse");
+  v1::GetPathResponse got;
+  ASSERT_TRUE(teaching_stub_->GetPath(&context, get, &got).ok());
+  EXPECT_EQ(got.path().kind(), v1::PATH_KIND_COARSE);
+  EXPECT_EQ(got.path().feature_poses_size(), result.points_size());
+  EXPECT_EQ(got.path().edge_model(), "edgeModels/fillet");
+  EXPECT_EQ(got.path().calibrations_size(), 1);
+  EXPECT_EQ(got.path().produced_by(), op.name());
+
+  // A teach cancelled on the way stores nothing.
+  LookAt(start);
+  request.set_path_id("edge-cancelled");
+  const v1::Operation again = TeachCoarse(request, &status);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const std::string id = again.name().substr(std::string("operations/").size());
+  for (;;) {
+    const auto snapshot = cell_->operations().Get(id);
+    if (snapshot.done || snapshot.progress_percent > 0.5) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  cell_->operations().Cancel(id);
+  const v1::Operation cancelled = WaitDone(again.name());
+  ASSERT_TRUE(cancelled.has_error());
+  EXPECT_EQ(cancelled.error().code(), grpc::StatusCode::CANCELLED);
+  grpc::ClientContext list_context;
+  v1::ListPathsResponse listed;
+  ASSERT_TRUE(teaching_stub_->ListPaths(&list_context, {}, &listed).ok());
+  ASSERT_EQ(listed.paths_size(), 1);
+  EXPECT_EQ(listed.paths(0).name(), "paths/edge-coarse");
+}
+
+}  // namespace
+}  // namespace cellsrv::api::testing
