@@ -156,8 +156,9 @@ CoarseTeachRequest FromProto(const cell::v1::TeachCoarsePathRequest& r) {
                 "edge_model is required: \"edgeModels/{edge_model}\"", "edge_model");
   }
   out.edge_model_id = ParseResourceName(r.edge_model(), "edgeModels", "edge_model");
-  if (r.has_start_tool_pose())
+  if (r.has_start_tool_pose()) {
     out.start_T_base_tool = FromProto(r.start_tool_pose(), "start_tool_pose");
+  }
   switch (r.direction()) {
     case cell::v1::TRAVEL_DIRECTION_UNSPECIFIED:
     case cell::v1::TRAVEL_DIRECTION_PLUS_X:

@@ -983,8 +983,9 @@ constexpr int kMinValidPoints = 2 * kMinFacePoints;
 std::string ValidateEdgeSettings(const EdgeSettings& s) {
   const auto positive = [](double v) { return v > 0.0 && std::isfinite(v); };
   const auto name = [](const char* n, double v) { return std::string(n) + " = " + Str(v); };
-  if (!positive(s.spike_threshold_mm))
+  if (!positive(s.spike_threshold_mm)) {
     return name("spike_threshold_mm", s.spike_threshold_mm) + " must be > 0";
+  }
   if (s.segmentation_stride < 1 || s.segmentation_stride > 16) {
     return name("segmentation_stride", s.segmentation_stride) + " must be in [1, 16]";
   }
@@ -1014,8 +1015,9 @@ std::string ValidateEdgeSettings(const EdgeSettings& s) {
   if (!positive(s.min_noise_sigma_mm)) {
     return name("min_noise_sigma_mm", s.min_noise_sigma_mm) + " must be > 0";
   }
-  if (!positive(s.vertex_check_mm))
+  if (!positive(s.vertex_check_mm)) {
     return name("vertex_check_mm", s.vertex_check_mm) + " must be > 0";
+  }
   if (!positive(s.vertex_fit_tolerance_mm)) {
     return name("vertex_fit_tolerance_mm", s.vertex_fit_tolerance_mm) + " must be > 0";
   }
@@ -1179,8 +1181,9 @@ EdgeLearnResult LearnEdgeModel(const Profile& sample, const ProfileRegion& regio
     return result;
   };
   const int k = FaceCount(type);
-  if (k == 0)
+  if (k == 0) {
     return fail(EdgeStatus::kInvalidInput, "unknown edge type " + Str(static_cast<int>(type)));
+  }
   std::string why = ValidateEdgeSettings(settings);
   if (!why.empty()) return fail(EdgeStatus::kInvalidSettings, "EdgeSettings: " + why);
   if (!ValidProfile(sample, &why)) return fail(EdgeStatus::kInvalidInput, why);
