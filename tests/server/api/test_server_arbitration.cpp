@@ -71,12 +71,14 @@ class ArbitrationTest : public testing::MockCellApiTest {
   }
 
   // Steps the paused clock one cycle at a time, giving the operation's thread time to see each
-  // cycle, until the operation is done; calls `during` once, a quarter of the way in.
+  // cycle (three of its 4 ms polls: with 6 ms one run in some ten saw a cycle late on a busy
+  // machine and took one profile more), until the operation is done; calls `during` once, a
+  // quarter of the way in.
   v1::Operation StepUntilDone(const std::string& name, const std::function<void()>& during) {
     for (int cycle = 0; cycle < 5000; ++cycle) {
       if (cycle == 150 && during) during();
       Step(1);
-      std::this_thread::sleep_for(std::chrono::milliseconds(6));
+      std::this_thread::sleep_for(std::chrono::milliseconds(12));
       if (cycle % 25 == 0) {
         const auto op = GetOperation(name);
         if (op.done()) return op;
