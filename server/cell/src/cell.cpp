@@ -6,6 +6,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cell_internal.h"
 #include "cellsrv/cell/version.h"
 #include "cellsrv/storage/calibration_repository.h"
 #include "cellsrv/storage/database.h"
@@ -252,22 +253,8 @@ ScanSample Cell::TriggerProfile(bool wait_for_pose, const CommandContext& comman
     paired_scans_->AddSnapshot(profile);
   }
   if (!wait_for_pose) return ScanSample{std::move(profile), std::nullopt};
-  // The pose timeout is cell time; bound the wait in wall time too (a paused clock).
-  const auto wall_bound =
-      std::chrono::steady_clock::now() +
-      std::chrono::duration_cast<std::chrono::steady_clock::duration>(options_.scans.pose_timeout) +
-      std::chrono::seconds(5);
-  std::optional<ScanSample> sample = paired_scans_->WaitForSequence(profile.sequence, wall_bound);
-  if (!sample || !sample->pose) {
-    throw Error(ErrorCode::kDeadlineExceeded, "POSE_TIMEOUT",
-                fmt::format("the pose latched for profile {} did not arrive within the pose "
-                            "timeout ({} ms)",
-                            profile.sequence,
-                            std::chrono::duration_cast<std::chrono::milliseconds>(
-                                options_.scans.pose_timeout)
-                                .count()));
-  }
-  return std::move(*sample);
+  return internal::WaitForLatchedPose(*paired_scans_, profile.sequence,
+                                      options_.scans.pose_timeout);
 }
 
 void Cell::Shutdown() {

@@ -3,10 +3,14 @@
 // Checks the Cell's command and procedure files share (not part of the Cell's interface).
 
 #include <chrono>
+#include <cstdint>
+#include <optional>
+#include <utility>
 
 #include <fmt/format.h>
 
 #include "cellsrv/cell/errors.h"
+#include "cellsrv/cell/paired_scans.h"
 #include "cellsrv/drivers/robot.h"
 
 namespace cellsrv::internal {
@@ -23,6 +27,27 @@ inline double CheckLinearSpeed(double speed_mm_per_s, const char* field) {
                 fmt::format("{} must be in (0, 250], got {}", field, speed_mm_per_s), field);
   }
   return speed_mm_per_s;
+}
+
+/// The profile `sequence` (just triggered, added as a snapshot) with its latched pose. The pose
+/// timeout is cell time; the wait is bounded in wall time too (a paused clock). Throws
+/// kDeadlineExceeded POSE_TIMEOUT when the pose does not come.
+inline ScanSample WaitForLatchedPose(PairedScans& scans, std::uint64_t sequence,
+                                     CellDuration pose_timeout) {
+  const auto wall_bound =
+      std::chrono::steady_clock::now() +
+      std::chrono::duration_cast<std::chrono::steady_clock::duration>(pose_timeout) +
+      std::chrono::seconds(5);
+  std::optional<ScanSample> sample = scans.WaitForSequence(sequence, wall_bound);
+  if (!sample || !sample->pose) {
+    throw Error(
+        ErrorCode::kDeadlineExceeded, "POSE_TIMEOUT",
+        fmt::format("the pose latched for profile {} did not arrive within the pose "
+                    "timeout ({} ms)",
+                    sequence,
+                    std::chrono::duration_cast<std::chrono::milliseconds>(pose_timeout).count()));
+  }
+  return std::move(*sample);
 }
 
 /// How long the last profiles of a scan may take to come through the pairing: PairedScans

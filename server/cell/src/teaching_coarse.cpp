@@ -53,18 +53,8 @@ ScanSample Cell::SnapshotWithPose(OperationContext& context) {
   }
   const Profile profile = scanner.Snapshot();
   paired_scans_->AddSnapshot(profile);
-  const auto wall_bound =
-      std::chrono::steady_clock::now() +
-      std::chrono::duration_cast<std::chrono::steady_clock::duration>(options_.scans.pose_timeout) +
-      std::chrono::seconds(5);
-  std::optional<ScanSample> sample = paired_scans_->WaitForSequence(profile.sequence, wall_bound);
-  if (!sample || !sample->pose) {
-    throw Error(ErrorCode::kDeadlineExceeded, "POSE_TIMEOUT",
-                fmt::format("the pose latched for profile {} did not arrive within the pose "
-                            "timeout",
-                            profile.sequence));
-  }
-  return std::move(*sample);
+  return internal::WaitForLatchedPose(*paired_scans_, profile.sequence,
+                                      options_.scans.pose_timeout);
 }
 
 OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
