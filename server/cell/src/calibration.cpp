@@ -165,28 +165,9 @@ std::string Cell::NewCalibrationId(const std::string& prefix, const std::string&
         return false;
       }
     };
-    if (!requested.empty()) {
-      if (!storage::IsValidResourceId(requested)) {
-        throw Error(
-            ErrorCode::kInvalidArgument, "INVALID_ID",
-            fmt::format("calibration_id \"{}\" must match [a-z][a-z0-9-]{{0,62}}", requested),
-            "calibration_id");
-      }
-      if (taken(requested)) {
-        throw Error(ErrorCode::kAlreadyExists, "CALIBRATION_EXISTS",
-                    fmt::format("calibrations/{} exists already; calibrations are immutable "
-                                "versions, choose another id",
-                                requested),
-                    "calibration_id");
-      }
-      return requested;
-    }
-    const std::string base = fmt::format(
-        "{}-{:%Y%m%d-%H%M%S}", prefix,
-        fmt::gmtime(std::chrono::system_clock::to_time_t(std::chrono::system_clock::now())));
-    std::string id = base;
-    for (int n = 2; taken(id); ++n) id = fmt::format("{}-{}", base, n);
-    return id;
+    return internal::NewResourceId(prefix, requested, "calibration_id", "calibrations",
+                                   "CALIBRATION_EXISTS",
+                                   "calibrations are immutable versions, choose another id", taken);
   });
 }
 

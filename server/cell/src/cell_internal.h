@@ -5,13 +5,16 @@
 #include <chrono>
 #include <cstdint>
 #include <optional>
+#include <string>
 #include <utility>
 
+#include <fmt/chrono.h>
 #include <fmt/format.h>
 
 #include "cellsrv/cell/errors.h"
 #include "cellsrv/cell/paired_scans.h"
 #include "cellsrv/drivers/robot.h"
+#include "cellsrv/storage/resources.h"
 
 namespace cellsrv::internal {
 
@@ -27,6 +30,35 @@ inline double CheckLinearSpeed(double speed_mm_per_s, const char* field) {
                 fmt::format("{} must be in (0, 250], got {}", field, speed_mm_per_s), field);
   }
   return speed_mm_per_s;
+}
+
+/// The id a new resource of `collection` ("calibrations", "paths") will be stored under:
+/// `requested` checked (kInvalidArgument INVALID_ID naming `field`; kAlreadyExists
+/// `exists_reason` when `taken(id)`, the message ending in `exists_hint`), or, when empty, a new
+/// "{prefix}-YYYYMMDD-HHMMSS[-N]" (UTC) that is not taken.
+template <typename Taken>
+std::string NewResourceId(const std::string& prefix, const std::string& requested,
+                          const char* field, const char* collection, const char* exists_reason,
+                          const char* exists_hint, Taken taken) {
+  if (!requested.empty()) {
+    if (!storage::IsValidResourceId(requested)) {
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_ID",
+                  fmt::format("{} \"{}\" must match [a-z][a-z0-9-]{{0,62}}", field, requested),
+                  field);
+    }
+    if (taken(requested)) {
+      throw Error(ErrorCode::kAlreadyExists, exists_reason,
+                  fmt::format("{}/{} exists already; {}", collection, requested, exists_hint),
+                  field);
+    }
+    return requested;
+  }
+  const std::string base = fmt::format(
+      "{}-{:%Y%m%d-%H%M%S}", prefix,
+      fmt::gmtime(std::chrono::system_clock::to_time_t(std::chrono::system_clock::now())));
+  std::string id = base;
+  for (int n = 2; taken(id); ++n) id = fmt::format("{}-{}", base, n);
+  return id;
 }
 
 /// The profile `sequence` (just triggered, added as a snapshot) with its latched pose. The pose

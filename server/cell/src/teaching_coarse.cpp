@@ -78,21 +78,6 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
     throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
                 "edge_model is required: the model that finds the feature", "edge_model");
   }
-  if (!request.path_id.empty() && !storage::IsValidResourceId(request.path_id)) {
-    throw Error(ErrorCode::kInvalidArgument, "INVALID_ID",
-                fmt::format("path_id \"{}\" must match [a-z][a-z0-9-]{{0,62}}", request.path_id),
-                "path_id");
-  }
-  const EdgeModelRecord model = GetEdgeModel(request.edge_model_id);
-  const storage::Calibration laser = WithDatabase([&](storage::Database& db) {
-    try {
-      return storage::CalibrationRepository(db).GetActive(storage::CalibrationKind::kLaser);
-    } catch (const storage::NotFoundError&) {
-      throw Error(ErrorCode::kFailedPrecondition, "NO_LASER_CALIBRATION",
-                  "teaching measures with the laser: calibrate it (CalibrateLaser) or activate a "
-                  "laser calibration first");
-    }
-  });
   const std::string path_id = WithDatabase([&](storage::Database& db) {
     storage::PathRepository paths(db);
     const auto taken = [&](const std::string& id) {
@@ -103,20 +88,18 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
         return false;
       }
     };
-    if (!request.path_id.empty()) {
-      if (taken(request.path_id)) {
-        throw Error(ErrorCode::kAlreadyExists, "PATH_EXISTS",
-                    fmt::format("paths/{} exists already; choose another id", request.path_id),
-                    "path_id");
-      }
-      return request.path_id;
+    return internal::NewResourceId("coarse", request.path_id, "path_id", "paths", "PATH_EXISTS",
+                                   "choose another id", taken);
+  });
+  const EdgeModelRecord model = GetEdgeModel(request.edge_model_id);
+  const storage::Calibration laser = WithDatabase([&](storage::Database& db) {
+    try {
+      return storage::CalibrationRepository(db).GetActive(storage::CalibrationKind::kLaser);
+    } catch (const storage::NotFoundError&) {
+      throw Error(ErrorCode::kFailedPrecondition, "NO_LASER_CALIBRATION",
+                  "teaching measures with the laser: calibrate it (CalibrateLaser) or activate a "
+                  "laser calibration first");
     }
-    const std::string base = fmt::format(
-        "coarse-{:%Y%m%d-%H%M%S}",
-        fmt::gmtime(std::chrono::system_clock::to_time_t(std::chrono::system_clock::now())));
-    std::string id = base;
-    for (int n = 2; taken(id); ++n) id = fmt::format("{}-{}", base, n);
-    return id;
   });
   const bool detach = Detach(command);
 
