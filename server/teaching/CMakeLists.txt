@@ -4,7 +4,8 @@ add_library(cellsrv_teaching STATIC
   src/coarse_path.cpp
   src/edge_model.cpp
   src/edge_model_types.cpp
-  src/edge_model_store.cpp)
+  src/edge_model_store.cpp
+  src/fine_path.cpp)
 cell_project_target(cellsrv_teaching)
 target_include_directories(cellsrv_teaching
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")

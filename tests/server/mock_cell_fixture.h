@@ -39,6 +39,16 @@ inline std::pair<std::string, std::string> ReasonAndField(const grpc::Status& st
   return {info.reason(), field == info.metadata().end() ? "" : field->second};
 }
 
+/// Turns the simulated arm's kinematic errors off (link lengths, twists, joint zeros,
+/// compliance): the controller's nominal kinematics are then the arm's. Repeatability and the
+/// sensors' defects stay.
+inline void KinematicErrorsOff(sim::MockCellConfig& config) {
+  config.robot.kinematic_errors.link_length_sigma_mm = 0.0;
+  config.robot.kinematic_errors.twist_sigma_rad = 0.0;
+  config.robot.kinematic_errors.joint_zero_sigma_rad = 0.0;
+  config.robot.kinematic_errors.compliance_rad_per_nm.setZero();
+}
+
 /// Holds the cell's control lease over a channel: KeepControl with a heartbeat every 20 ms on a
 /// thread of its own, until destroyed (then the stream ends, as a client that goes away).
 class TestLease {

@@ -147,6 +147,34 @@ cell::v1::LocateEdgeResponse ToProto(const LocateEdgeResult& result) {
   return out;
 }
 
+namespace {
+
+// A double field whose 0 (proto3's unset) means the default.
+double OrDefault(double value, double fallback, const char* field) {
+  if (!std::isfinite(value)) {
+    throw Error(ErrorCode::kInvalidArgument, "NOT_FINITE", fmt::format("{} must be finite", field),
+                field);
+  }
+  return value == 0.0 ? fallback : value;
+}
+
+int DirectionFromProto(cell::v1::TravelDirection direction) {
+  switch (direction) {
+    case cell::v1::TRAVEL_DIRECTION_UNSPECIFIED:
+    case cell::v1::TRAVEL_DIRECTION_PLUS_X:
+      return 1;
+    case cell::v1::TRAVEL_DIRECTION_MINUS_X:
+      return -1;
+    default:
+      throw Error(
+          ErrorCode::kInvalidArgument, "INVALID_ENUM_VALUE",
+          fmt::format("direction = {} is not a TravelDirection", static_cast<int>(direction)),
+          "direction");
+  }
+}
+
+}  // namespace
+
 CoarseTeachRequest FromProto(const cell::v1::TeachCoarsePathRequest& r) {
   CoarseTeachRequest out;
   out.path_id = r.path_id();
@@ -159,31 +187,43 @@ CoarseTeachRequest FromProto(const cell::v1::TeachCoarsePathRequest& r) {
   if (r.has_start_tool_pose()) {
     out.start_T_base_tool = FromProto(r.start_tool_pose(), "start_tool_pose");
   }
-  switch (r.direction()) {
-    case cell::v1::TRAVEL_DIRECTION_UNSPECIFIED:
-    case cell::v1::TRAVEL_DIRECTION_PLUS_X:
-      out.direction = 1;
+  out.direction = DirectionFromProto(r.direction());
+  out.spacing_mm = OrDefault(r.spacing_mm(), out.spacing_mm, "spacing_mm");
+  out.max_length_mm = OrDefault(r.max_length_mm(), out.max_length_mm, "max_length_mm");
+  out.step_speed_fraction =
+      OrDefault(r.step_speed_fraction(), out.step_speed_fraction, "step_speed_fraction");
+  return out;
+}
+
+FineTeachRequest FromProto(const cell::v1::TeachFinePathRequest& r) {
+  FineTeachRequest out;
+  out.path_id = r.path_id();
+  out.display_name = r.display_name();
+  if (r.coarse_path().empty()) {
+    throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                "coarse_path is required: \"paths/{path}\"", "coarse_path");
+  }
+  out.coarse_path_id = ParseResourceName(r.coarse_path(), "paths", "coarse_path");
+  switch (r.mode()) {
+    case cell::v1::FINE_TEACH_MODE_UNSPECIFIED:
+    case cell::v1::FINE_TEACH_MODE_CONTINUOUS:
+      out.stop_and_look = false;
       break;
-    case cell::v1::TRAVEL_DIRECTION_MINUS_X:
-      out.direction = -1;
+    case cell::v1::FINE_TEACH_MODE_STOP_AND_LOOK:
+      out.stop_and_look = true;
       break;
     default:
-      throw Error(
-          ErrorCode::kInvalidArgument, "INVALID_ENUM_VALUE",
-          fmt::format("direction = {} is not a TravelDirection", static_cast<int>(r.direction())),
-          "direction");
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_ENUM_VALUE",
+                  fmt::format("mode = {} is not a FineTeachMode", static_cast<int>(r.mode())),
+                  "mode");
   }
-  const auto or_default = [](double value, double fallback, const char* field) {
-    if (!std::isfinite(value)) {
-      throw Error(ErrorCode::kInvalidArgument, "NOT_FINITE",
-                  fmt::format("{} must be finite", field), field);
-    }
-    return value == 0.0 ? fallback : value;
-  };
-  out.spacing_mm = or_default(r.spacing_mm(), out.spacing_mm, "spacing_mm");
-  out.max_length_mm = or_default(r.max_length_mm(), out.max_length_mm, "max_length_mm");
-  out.step_speed_fraction =
-      or_default(r.step_speed_fraction(), out.step_speed_fraction, "step_speed_fraction");
+  out.direction = DirectionFromProto(r.direction());
+  out.speed_mm_per_s = OrDefault(r.speed_mm_per_s(), out.speed_mm_per_s, "speed_mm_per_s");
+  out.rate_hz = OrDefault(r.rate_hz(), out.rate_hz, "rate_hz");
+  out.look_spacing_mm = OrDefault(r.look_spacing_mm(), out.look_spacing_mm, "look_spacing_mm");
+  out.path.spacing_mm = OrDefault(r.spacing_mm(), out.path.spacing_mm, "spacing_mm");
+  // 0 stays 0: the Cell picks the smoothing for the mode.
+  out.path.smoothing_mm = OrDefault(r.smoothing_mm(), 0.0, "smoothing_mm");
   return out;
 }
 
@@ -225,6 +265,29 @@ cell::v1::TeachCoarsePathResult ToProto(const CoarseTeachResult& result) {
   out.set_stop_detail(result.stop_detail);
   out.set_length_mm(result.length_mm);
   *out.mutable_cell_time() = ToProtoDuration(SecondsToDuration(result.cell_time_s));
+  return out;
+}
+
+cell::v1::TeachFinePathResult ToProto(const FineTeachResult& result) {
+  cell::v1::TeachFinePathResult out;
+  *out.mutable_path() = ToProto(result.path, nullptr);
+  out.set_coarse_path(storage::PathRepository::ResourceName(result.coarse_path_id));
+  out.set_first_profile_sequence(result.first_sequence);
+  out.set_last_profile_sequence(result.last_sequence);
+  out.set_profile_count(result.profile_count);
+  out.set_paired_count(result.paired_count);
+  out.set_unpaired_count(result.unpaired_count);
+  out.set_dropped_count(result.dropped_count);
+  out.set_located_count(result.located_count);
+  out.set_not_located_count(result.not_located_count);
+  out.set_outlier_count(result.fine.outliers);
+  out.set_rms_residual_mm(result.fine.rms_residual_mm);
+  out.set_max_residual_mm(result.fine.max_residual_mm);
+  out.set_largest_gap_mm(result.fine.largest_gap_mm);
+  out.set_length_mm(result.path.length_mm);
+  *out.mutable_max_pose_delay() = ToProtoDuration(result.max_pose_delay);
+  *out.mutable_cell_time() = ToProtoDuration(SecondsToDuration(result.cell_time_s));
+  *out.mutable_measuring_time() = ToProtoDuration(SecondsToDuration(result.measuring_time_s));
   return out;
 }
 

@@ -13,6 +13,8 @@ namespace cellsrv::api {
 void TeachingServiceImpl::RegisterResults(OperationResults& results) {
   results.Register<CoarseTeachResult, cell::v1::TeachCoarsePathResult>(
       [](const CoarseTeachResult& r) { return ToProto(r); });
+  results.Register<FineTeachResult, cell::v1::TeachFinePathResult>(
+      [](const FineTeachResult& r) { return ToProto(r); });
 }
 
 grpc::Status TeachingServiceImpl::CreateEdgeModel(grpc::ServerContext*,
@@ -101,6 +103,15 @@ grpc::Status TeachingServiceImpl::TeachCoarsePath(grpc::ServerContext* context,
   return Handle("TeachingService.TeachCoarsePath", ctx_.gate, [&] {
     *response->mutable_operation() = ctx_.results.ToProto(
         ctx_.cell.StartTeachCoarsePath(FromProto(*request), CommandFrom(*context)));
+  });
+}
+
+grpc::Status TeachingServiceImpl::TeachFinePath(grpc::ServerContext* context,
+                                                const cell::v1::TeachFinePathRequest* request,
+                                                cell::v1::TeachFinePathResponse* response) {
+  return Handle("TeachingService.TeachFinePath", ctx_.gate, [&] {
+    *response->mutable_operation() = ctx_.results.ToProto(
+        ctx_.cell.StartTeachFinePath(FromProto(*request), CommandFrom(*context)));
   });
 }
 

@@ -17,7 +17,6 @@ namespace cellsrv {
 
 namespace {
 
-constexpr auto kPollPeriod = std::chrono::milliseconds(4);
 // Speed of the moves between sweeps and poses [mm/s].
 constexpr double kTransferSpeedMmPerS = 50.0;
 constexpr double kDescentSpeedMmPerS = 25.0;
@@ -38,7 +37,7 @@ void Cell::WaitCellTime(OperationContext& context, CellDuration duration, const 
   while (clock.now() < until) {
     context.ThrowIfCancelled(what);
     if (context.shutting_down()) context.ThrowCancelled(what);
-    std::this_thread::sleep_for(kPollPeriod);
+    std::this_thread::sleep_for(internal::kPollPeriod);
   }
 }
 
@@ -149,7 +148,7 @@ LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isomet
                               "pairing in time",
                               last_read + 1, record.last_sequence));
     }
-    consume(reader.Read(4096, std::chrono::steady_clock::now() + kPollPeriod));
+    consume(reader.Read(4096, std::chrono::steady_clock::now() + internal::kPollPeriod));
   }
   return record;
 }

@@ -68,10 +68,6 @@ std::pair<Eigen::Isometry3d, Eigen::Isometry3d> PlanSweep(const Eigen::Vector3d&
   return {wrist(half_length), wrist(-half_length)};
 }
 
-void CheckRange(bool ok, const char* field, const std::string& message) {
-  if (!ok) throw Error(ErrorCode::kInvalidArgument, "INVALID_ARGUMENT", message, field);
-}
-
 std::vector<storage::CalibrationFigure> Figures(
     std::initializer_list<std::pair<const char*, double>> list) {
   std::vector<storage::CalibrationFigure> out;
@@ -86,22 +82,25 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
   const CalibrationSetup& setup = options_.calibration;
   const Eigen::Vector3d ball = request.ball_center_mm.value_or(setup.ball_center_mm);
   const double diameter = request.ball_diameter_mm.value_or(setup.ball_diameter_mm);
-  CheckRange(ball.allFinite(), "ball_center_mm", "ball_center_mm must be finite");
-  CheckRange(std::isfinite(diameter) && diameter >= 5.0 && diameter <= 100.0, "ball_diameter_mm",
-             fmt::format("ball_diameter_mm must be 5 to 100, got {}", diameter));
-  CheckRange(request.field_positions >= 3 && request.field_positions <= 9, "field_positions",
-             fmt::format("field_positions must be 3 to 9, got {}", request.field_positions));
-  CheckRange(request.orientations >= 3 && request.orientations <= 16, "orientations",
-             fmt::format("orientations must be 3 to 16, got {}", request.orientations));
-  CheckRange(request.max_tilt_rad >= DegToRad(1.0) && request.max_tilt_rad <= DegToRad(45.0),
-             "max_tilt_deg",
-             fmt::format("max_tilt_deg must be 1 to 45, got {}", RadToDeg(request.max_tilt_rad)));
-  CheckRange(
+  internal::CheckRange(ball.allFinite(), "ball_center_mm", "ball_center_mm must be finite");
+  internal::CheckRange(std::isfinite(diameter) && diameter >= 5.0 && diameter <= 100.0,
+                       "ball_diameter_mm",
+                       fmt::format("ball_diameter_mm must be 5 to 100, got {}", diameter));
+  internal::CheckRange(
+      request.field_positions >= 3 && request.field_positions <= 9, "field_positions",
+      fmt::format("field_positions must be 3 to 9, got {}", request.field_positions));
+  internal::CheckRange(request.orientations >= 3 && request.orientations <= 16, "orientations",
+                       fmt::format("orientations must be 3 to 16, got {}", request.orientations));
+  internal::CheckRange(
+      request.max_tilt_rad >= DegToRad(1.0) && request.max_tilt_rad <= DegToRad(45.0),
+      "max_tilt_deg",
+      fmt::format("max_tilt_deg must be 1 to 45, got {}", RadToDeg(request.max_tilt_rad)));
+  internal::CheckRange(
       request.sweep_speed_mm_per_s >= 1.0 && request.sweep_speed_mm_per_s <= 50.0,
       "sweep_speed_mm_per_s",
       fmt::format("sweep_speed_mm_per_s must be 1 to 50, got {}", request.sweep_speed_mm_per_s));
   const double max_rate = hardware_->scanner().info().max_rate_hz;
-  CheckRange(
+  internal::CheckRange(
       request.scanner_rate_hz >= 50.0 && request.scanner_rate_hz <= max_rate, "scanner_rate_hz",
       fmt::format("scanner_rate_hz must be 50 to {}, got {}", max_rate, request.scanner_rate_hz));
   const Pose initial_pose = request.initial_T_wrist_laser.value_or(setup.laser_drawing);

@@ -35,10 +35,6 @@ using Pixels = Eigen::Vector4d;
 // d pixels / d flange translation in the base frame [px/mm].
 using ImageJacobian = Eigen::Matrix<double, 4, 3>;
 
-void CheckRange(bool ok, const char* field, const std::string& message) {
-  if (!ok) throw Error(ErrorCode::kInvalidArgument, "INVALID_ARGUMENT", message, field);
-}
-
 Eigen::Vector3d PixelsToMm(const ImageJacobian& J, const Pixels& e) {
   return J.completeOrthogonalDecomposition().solve(e);
 }
@@ -181,22 +177,24 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
                                            const CommandContext& command) {
   const CalibrationSetup& setup = options_.calibration;
   const Eigen::Vector3d station = request.station_mm.value_or(setup.tool_station_mm);
-  CheckRange(station.allFinite(), "station_mm", "station_mm must be finite");
-  CheckRange(request.small_rotations >= 3 && request.small_rotations <= 12, "small_rotations",
-             fmt::format("small_rotations must be 3 to 12, got {}", request.small_rotations));
-  CheckRange(
+  internal::CheckRange(station.allFinite(), "station_mm", "station_mm must be finite");
+  internal::CheckRange(
+      request.small_rotations >= 3 && request.small_rotations <= 12, "small_rotations",
+      fmt::format("small_rotations must be 3 to 12, got {}", request.small_rotations));
+  internal::CheckRange(
       request.small_rotation_rad >= DegToRad(1.0) && request.small_rotation_rad <= DegToRad(10.0),
       "small_rotation_deg",
       fmt::format("small_rotation_deg must be 1 to 10, got {}",
                   RadToDeg(request.small_rotation_rad)));
-  CheckRange(request.large_rotations >= 3 && request.large_rotations <= 24, "large_rotations",
-             fmt::format("large_rotations must be 3 to 24, got {}", request.large_rotations));
-  CheckRange(
+  internal::CheckRange(
+      request.large_rotations >= 3 && request.large_rotations <= 24, "large_rotations",
+      fmt::format("large_rotations must be 3 to 24, got {}", request.large_rotations));
+  internal::CheckRange(
       request.large_rotation_rad >= DegToRad(10.0) && request.large_rotation_rad <= DegToRad(45.0),
       "large_rotation_deg",
       fmt::format("large_rotation_deg must be 10 to 45, got {}",
                   RadToDeg(request.large_rotation_rad)));
-  CheckRange(
+  internal::CheckRange(
       request.servo_tolerance_px >= 0.02 && request.servo_tolerance_px <= 2.0, "servo_tolerance_px",
       fmt::format("servo_tolerance_px must be 0.02 to 2, got {}", request.servo_tolerance_px));
   const Eigen::Isometry3d X0 =

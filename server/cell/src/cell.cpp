@@ -36,6 +36,7 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"calibrate_overhead_camera", typeid(OverheadCalibrationResult)},
       {"verify_calibration", typeid(VerifyCalibrationResult)},
       {"teach_coarse_path", typeid(CoarseTeachResult)},
+      {"teach_fine_path", typeid(FineTeachResult)},
   };
   return kinds;
 }

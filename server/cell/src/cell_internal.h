@@ -18,10 +18,19 @@
 
 namespace cellsrv::internal {
 
+/// How often a procedure polls the robot and the scans. In wall time, not on the cell clock:
+/// waiting on a paused simulated clock would step it.
+constexpr auto kPollPeriod = std::chrono::milliseconds(4);
+
 inline void CheckNotJogging(const RobotState& state) {
   if (state.mode == RobotMode::kJogging) {
     throw Error(ErrorCode::kAborted, "ROBOT_BUSY", "the robot is jogging; stop it first");
   }
+}
+
+/// kInvalidArgument INVALID_ARGUMENT naming `field` unless `ok`.
+inline void CheckRange(bool ok, const char* field, const std::string& message) {
+  if (!ok) throw Error(ErrorCode::kInvalidArgument, "INVALID_ARGUMENT", message, field);
 }
 
 inline double CheckLinearSpeed(double speed_mm_per_s, const char* field) {

@@ -17,9 +17,6 @@ using internal::CheckNotJogging;
 
 namespace {
 
-// Polled in wall time, not on the cell clock: waiting on a paused simulated clock would step it.
-constexpr auto kPollPeriod = std::chrono::milliseconds(4);
-
 bool AtRest(const RobotState& s) {
   return s.mode != RobotMode::kMoving && s.mode != RobotMode::kJogging &&
          s.mode != RobotMode::kStopping;
@@ -45,7 +42,7 @@ RobotState Cell::WaitForMotion(
     if (const auto percent = progress(s)) {
       context.ReportProgress(stop_sent ? "stopping" : "moving", *percent);
     }
-    std::this_thread::sleep_for(kPollPeriod);
+    std::this_thread::sleep_for(internal::kPollPeriod);
     s = r.ReadState();
   }
   if (stop_sent || context.cancel_requested()) context.ThrowCancelled(what + "; the robot stopped");
@@ -239,7 +236,7 @@ OperationSnapshot Cell::StartScan(const ScanRequest& request, const CommandConte
                                       "the pairing in time",
                                       result.last_sequence + 1, last_sequence));
             }
-            consume(reader->Read(4096, std::chrono::steady_clock::now() + kPollPeriod));
+            consume(reader->Read(4096, std::chrono::steady_clock::now() + internal::kPollPeriod));
           }
           result.dropped_count =
               static_cast<std::int64_t>(scan_head.dropped_profiles() - dropped_before);

@@ -19,28 +19,33 @@
 
 namespace cellsrv {
 
-namespace {
-
-void CheckRange(bool ok, const char* field, const std::string& message) {
-  if (!ok) throw Error(ErrorCode::kInvalidArgument, "INVALID_ARGUMENT", message, field);
+std::string Cell::NewPathId(const std::string& prefix, const std::string& requested) {
+  return WithDatabase([&](storage::Database& db) {
+    storage::PathRepository paths(db);
+    const auto taken = [&](const std::string& id) {
+      try {
+        paths.Get(id);
+        return true;
+      } catch (const storage::NotFoundError&) {
+        return false;
+      }
+    };
+    return internal::NewResourceId(prefix, requested, "path_id", "paths", "PATH_EXISTS",
+                                   "choose another id", taken);
+  });
 }
 
-// The candidate nearest to where the laser was put to see the prediction (the sample's place
-// in the laser plane), among those in range; the result's best when it found one outright.
-const teaching::EdgeCandidate* Nearest(const teaching::EdgeLocateResult& r,
-                                       const Eigen::Vector2d& expected) {
-  const teaching::EdgeCandidate* best = nullptr;
-  for (const teaching::EdgeCandidate& c : r.candidates) {
-    if (!c.in_range) continue;
-    if (best == nullptr ||
-        (c.point_mm - expected).squaredNorm() < (best->point_mm - expected).squaredNorm()) {
-      best = &c;
+storage::Calibration Cell::ActiveLaserCalibration() {
+  return WithDatabase([&](storage::Database& db) {
+    try {
+      return storage::CalibrationRepository(db).GetActive(storage::CalibrationKind::kLaser);
+    } catch (const storage::NotFoundError&) {
+      throw Error(ErrorCode::kFailedPrecondition, "NO_LASER_CALIBRATION",
+                  "teaching measures with the laser: calibrate it (CalibrateLaser) or activate a "
+                  "laser calibration first");
     }
-  }
-  return best;
+  });
 }
-
-}  // namespace
 
 ScanSample Cell::SnapshotWithPose(OperationContext& context) {
   context.ThrowIfCancelled("the profile");
@@ -59,17 +64,18 @@ ScanSample Cell::SnapshotWithPose(OperationContext& context) {
 
 OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
                                              const CommandContext& command) {
-  CheckRange(
+  internal::CheckRange(
       request.direction == 1 || request.direction == -1, "direction",
       fmt::format("direction must be +1 or -1 (the laser's +x or -x), got {}", request.direction));
-  CheckRange(
+  internal::CheckRange(
       std::isfinite(request.spacing_mm) && request.spacing_mm >= 1.0 && request.spacing_mm <= 50.0,
       "spacing_mm", fmt::format("spacing_mm must be 1 to 50, got {}", request.spacing_mm));
-  CheckRange(std::isfinite(request.max_length_mm) && request.max_length_mm > 0.0 &&
-                 request.max_length_mm <= 10000.0,
-             "max_length_mm",
-             fmt::format("max_length_mm must be in (0, 10000], got {}", request.max_length_mm));
-  CheckRange(
+  internal::CheckRange(
+      std::isfinite(request.max_length_mm) && request.max_length_mm > 0.0 &&
+          request.max_length_mm <= 10000.0,
+      "max_length_mm",
+      fmt::format("max_length_mm must be in (0, 10000], got {}", request.max_length_mm));
+  internal::CheckRange(
       std::isfinite(request.step_speed_fraction) && request.step_speed_fraction > 0.0 &&
           request.step_speed_fraction <= 1.0,
       "step_speed_fraction",
@@ -78,29 +84,9 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
     throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
                 "edge_model is required: the model that finds the feature", "edge_model");
   }
-  const std::string path_id = WithDatabase([&](storage::Database& db) {
-    storage::PathRepository paths(db);
-    const auto taken = [&](const std::string& id) {
-      try {
-        paths.Get(id);
-        return true;
-      } catch (const storage::NotFoundError&) {
-        return false;
-      }
-    };
-    return internal::NewResourceId("coarse", request.path_id, "path_id", "paths", "PATH_EXISTS",
-                                   "choose another id", taken);
-  });
+  const std::string path_id = NewPathId("coarse", request.path_id);
   const EdgeModelRecord model = GetEdgeModel(request.edge_model_id);
-  const storage::Calibration laser = WithDatabase([&](storage::Database& db) {
-    try {
-      return storage::CalibrationRepository(db).GetActive(storage::CalibrationKind::kLaser);
-    } catch (const storage::NotFoundError&) {
-      throw Error(ErrorCode::kFailedPrecondition, "NO_LASER_CALIBRATION",
-                  "teaching measures with the laser: calibrate it (CalibrateLaser) or activate a "
-                  "laser calibration first");
-    }
-  });
+  const storage::Calibration laser = ActiveLaserCalibration();
   const bool detach = Detach(command);
 
   std::lock_guard lock(devices_mutex_);
@@ -146,10 +132,7 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
         const auto look = [&](std::string* why) -> std::optional<CoarsePathPoint> {
           const ScanSample s = SnapshotWithPose(context);
           teaching::LocateEdge(model.model, s.profile, settings, workspace, located);
-          const teaching::EdgeCandidate* c = nullptr;
-          if (located.ok() || located.status == teaching::EdgeStatus::kAmbiguous) {
-            c = Nearest(located, sample);
-          }
+          const teaching::EdgeCandidate* c = teaching::NearestCandidate(located, sample);
           if (c == nullptr) {
             *why = fmt::format("profile {}: {} ({})", s.profile.sequence,
                                teaching::ToString(located.status), located.failure_message);

@@ -149,4 +149,19 @@ std::string ValidateEdgeModel(const EdgeModel& m) {
   return {};
 }
 
+const EdgeCandidate* NearestCandidate(const EdgeLocateResult& result,
+                                      const Eigen::Vector2d& expected_mm, double max_distance_mm) {
+  if (!result.ok() && result.status != EdgeStatus::kAmbiguous) return nullptr;
+  const EdgeCandidate* best = nullptr;
+  for (const EdgeCandidate& c : result.candidates) {
+    if (!c.in_range) continue;
+    if (best == nullptr ||
+        (c.point_mm - expected_mm).squaredNorm() < (best->point_mm - expected_mm).squaredNorm()) {
+      best = &c;
+    }
+  }
+  if (best == nullptr || (best->point_mm - expected_mm).norm() > max_distance_mm) return nullptr;
+  return best;
+}
+
 }  // namespace cellsrv::teaching

@@ -1,6 +1,6 @@
 # The real services over an in-process gRPC channel against the mock cell and an in-memory
 # database.
-foreach(name api arbitration robot sensors shutdown teaching)
+foreach(name api arbitration robot sensors shutdown)
   cell_add_test(test_server_${name} SOURCES test_server_${name}.cpp
     LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage opencv_imgcodecs PROPERTIES TIMEOUT 300)
   target_include_directories(test_server_${name} PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")
@@ -11,3 +11,9 @@ endforeach()
 cell_add_test(test_server_calibration SOURCES test_server_calibration.cpp
   LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage PROPERTIES TIMEOUT 1800)
 target_include_directories(test_server_calibration PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")
+
+# Teaching against the mock cell's true feature curve: a laser calibration, a coarse teach and
+# fine passes, with the simulated clock at ten times real time.
+cell_add_test(test_server_teaching SOURCES test_server_teaching.cpp
+  LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage PROPERTIES TIMEOUT 1200)
+target_include_directories(test_server_teaching PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")

@@ -183,10 +183,7 @@ class CalibrationTest : public MockCellApiTest {
 class LaserCalibrationErrorsOffTest : public CalibrationTest {
  protected:
   void ConfigureMock(sim::MockCellConfig& config) override {
-    config.robot.kinematic_errors.link_length_sigma_mm = 0.0;
-    config.robot.kinematic_errors.twist_sigma_rad = 0.0;
-    config.robot.kinematic_errors.joint_zero_sigma_rad = 0.0;
-    config.robot.kinematic_errors.compliance_rad_per_nm.setZero();
+    KinematicErrorsOff(config);
     config.robot.repeatability.rp_mm = 0.0;
   }
 };

@@ -11,6 +11,9 @@
 
 #include "cell/v1/teaching_service.grpc.pb.h"
 #include "cellsrv/api/convert_sensor.h"
+#include "cellsrv/storage/calibration_repository.h"
+#include "cellsrv/storage/path_repository.h"
+#include "cellsrv/teaching/coarse_path.h"
 #include "mock_cell_fixture.h"
 
 namespace cellsrv::api::testing {
@@ -197,7 +200,7 @@ TEST_F(TeachingTest, BadRequestsAreRefusedNamingTheField) {
     const grpc::Status status = teaching_stub_->CreateEdgeModel(&context, create, &out);
     EXPECT_EQ(status.error_code(), grpc::StatusCode::NOT_FOUND) << field_of(status);
   }
-  const auto create_status = [&](v1::CreateEdgeModelRequest request) {
+  const auto create_status = [&](const v1::CreateEdgeModelRequest& request) {
     grpc::ClientContext context;
     v1::CreateEdgeModelResponse out;
     return teaching_stub_->CreateEdgeModel(&context, request, &out);
@@ -248,18 +251,13 @@ TEST_F(TeachingTest, BadRequestsAreRefusedNamingTheField) {
 // start of the edge, then stop and look at 10 mm along the whole edge.
 class CoarseTeachingTest : public TeachingTest {
  protected:
-  void ConfigureMock(sim::MockCellConfig& config) override {
-    config.robot.kinematic_errors.link_length_sigma_mm = 0.0;
-    config.robot.kinematic_errors.twist_sigma_rad = 0.0;
-    config.robot.kinematic_errors.joint_zero_sigma_rad = 0.0;
-    config.robot.kinematic_errors.compliance_rad_per_nm.setZero();
-  }
+  void ConfigureMock(sim::MockCellConfig& config) override { KinematicErrorsOff(config); }
 
   // Waits for an operation through the API for up to `seconds` of wall time.
   v1::Operation WaitDone(const std::string& name, int seconds = 900) {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(seconds);
     for (;;) {
-      const v1::Operation op = Wait(name);
+      v1::Operation op = Wait(name);
       if (op.done() || std::chrono::steady_clock::now() > deadline) return op;
     }
   }
@@ -271,7 +269,53 @@ class CoarseTeachingTest : public TeachingTest {
     *status = teaching_stub_->TeachCoarsePath(&context, request, &response);
     return response.operation();
   }
+
+  v1::Operation TeachFine(const v1::TeachFinePathRequest& request, grpc::Status* status) {
+    grpc::ClientContext context;
+    Lease(context);
+    v1::TeachFinePathResponse response;
+    *status = teaching_stub_->TeachFinePath(&context, request, &response);
+    return response.operation();
+  }
+
+  // A fine teach through the API to its end; its result (a failure is a test failure).
+  v1::TeachFinePathResult TeachFineToEnd(const v1::TeachFinePathRequest& request) {
+    grpc::Status status;
+    const v1::Operation started = TeachFine(request, &status);
+    EXPECT_TRUE(status.ok()) << status.error_message();
+    const v1::Operation op = WaitDone(started.name());
+    EXPECT_TRUE(op.has_response()) << op.error().message();
+    v1::TeachFinePathResult result;
+    EXPECT_TRUE(op.response().UnpackTo(&result));
+    return result;
+  }
+
+  std::vector<Eigen::Vector3d> PathPositions(const std::string& name) {
+    grpc::ClientContext context;
+    v1::GetPathRequest get;
+    get.set_name(name);
+    v1::GetPathResponse got;
+    EXPECT_TRUE(teaching_stub_->GetPath(&context, get, &got).ok());
+    std::vector<Eigen::Vector3d> out;
+    for (const auto& p : got.path().feature_poses()) {
+      out.push_back(FromProto(p, "pose").position_mm);
+    }
+    return out;
+  }
+
+  std::vector<std::string> PathNames() {
+    grpc::ClientContext context;
+    v1::ListPathsResponse listed;
+    EXPECT_TRUE(teaching_stub_->ListPaths(&context, {}, &listed).ok());
+    std::vector<std::string> out;
+    for (const auto& p : listed.paths()) out.push_back(p.name());
+    return out;
+  }
 };
+
+double Seconds(const google::protobuf::Duration& d) {
+  return static_cast<double>(d.seconds()) + 1e-9 * static_cast<double>(d.nanos());
+}
 
 TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
   const std::size_t start = 60;  // 6 mm from the edge's start
@@ -326,8 +370,7 @@ TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
     ambiguous += p.candidates() > 1 ? 1 : 0;
   }
   const double rms = std::sqrt(sum / std::max(1, result.points_size()));
-  const double cell_s = static_cast<double>(result.cell_time().seconds()) +
-                        1e-9 * static_cast<double>(result.cell_time().nanos());
+  const double cell_s = Seconds(result.cell_time());
   // Where along the edge the last point is.
   const auto& last = result.points(result.points_size() - 1).position_mm();
   const Eigen::Vector3d end(last.x_mm(), last.y_mm(), last.z_mm());
@@ -361,6 +404,83 @@ TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
   EXPECT_EQ(got.path().calibrations_size(), 1);
   EXPECT_EQ(got.path().produced_by(), op.name());
 
+  // Fine teaching along it at 10 mm/s: every pose of the fine path against the true curve.
+  v1::TeachFinePathRequest fine_request;
+  fine_request.set_coarse_path("paths/edge-coarse");
+  fine_request.set_path_id("edge-fine");
+  const v1::TeachFinePathResult fine = TeachFineToEnd(fine_request);
+  const std::vector<Eigen::Vector3d> fine_positions = PathPositions("paths/edge-fine");
+  double fine_worst = 0.0;
+  double fine_sum = 0.0;
+  for (const Eigen::Vector3d& q : fine_positions) {
+    const double d = DistanceToFeature(q);
+    fine_worst = std::max(fine_worst, d);
+    fine_sum += d * d;
+  }
+  const double fine_rms = std::sqrt(fine_sum / std::max<std::size_t>(1, fine_positions.size()));
+  std::printf(
+      "[figure] fine teach at 10 mm/s: %zu poses over %.1f mm; %.4f mm RMS, %.4f mm max from the "
+      "true curve; %lld profiles (%lld paired, %lld unpaired, %lld located, %lld outliers), "
+      "%.4f mm RMS about the smoothing; cell time %.1f s (measuring %.1f s); coarse plus fine "
+      "%.1f s\n",
+      fine_positions.size(), fine.length_mm(), fine_rms, fine_worst,
+      static_cast<long long>(fine.profile_count()), static_cast<long long>(fine.paired_count()),
+      static_cast<long long>(fine.unpaired_count()), static_cast<long long>(fine.located_count()),
+      static_cast<long long>(fine.outlier_count()), fine.rms_residual_mm(),
+      Seconds(fine.cell_time()), Seconds(fine.measuring_time()),
+      cell_s + Seconds(fine.cell_time()));
+  EXPECT_LT(fine_rms, 0.03);
+  EXPECT_LT(fine_worst, 0.1);
+  // As long as the coarse path it followed, 0.5 mm apart, every profile paired.
+  EXPECT_NEAR(fine.length_mm(), result.length_mm(), 2.0);
+  EXPECT_NEAR(fine.length_mm() / 0.5, static_cast<double>(fine_positions.size() - 1), 2.0);
+  EXPECT_EQ(fine.unpaired_count(), 0);
+  EXPECT_EQ(fine.paired_count(), fine.profile_count());
+  EXPECT_GT(fine.located_count(), 0.95 * static_cast<double>(fine.profile_count()));
+
+  // The scanner's cable pulled during a fine teach: UNAVAILABLE with the reason, nothing stored.
+  fine_request.set_path_id("edge-fine-unplugged");
+  const v1::Operation unplugged = TeachFine(fine_request, &status);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const std::string unplugged_id = unplugged.name().substr(std::string("operations/").size());
+  for (;;) {
+    const auto snapshot = cell_->operations().Get(unplugged_id);
+    if (snapshot.done || snapshot.progress_percent > 20.0) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  mock_->SetScannerDisconnected(true);
+  const v1::Operation failed = WaitDone(unplugged.name());
+  ASSERT_TRUE(failed.has_error());
+  EXPECT_EQ(failed.error().code(), grpc::StatusCode::UNAVAILABLE) << failed.error().message();
+  EXPECT_NE(failed.error().message().find("nothing was stored"), std::string::npos)
+      << failed.error().message();
+  EXPECT_EQ(PathNames(), (std::vector<std::string>{"paths/edge-coarse", "paths/edge-fine"}));
+  {
+    grpc::ClientContext reconnect_context;
+    v1::InjectScannerFaultRequest reconnect;
+    reconnect.set_fault(v1::SCANNER_FAULT_RECONNECT);
+    v1::InjectScannerFaultResponse reconnected;
+    ASSERT_TRUE(sim_stub_->InjectScannerFault(&reconnect_context, reconnect, &reconnected).ok());
+  }
+  // Not a coarse path, or none: refused before anything moves.
+  fine_request.set_path_id("");
+  fine_request.set_coarse_path("paths/edge-fine");
+  TeachFine(fine_request, &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << status.error_message();
+  EXPECT_EQ(ReasonAndField(status).first, "NOT_A_COARSE_PATH");
+  fine_request.set_coarse_path("paths/nowhere");
+  TeachFine(fine_request, &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::NOT_FOUND) << status.error_message();
+  fine_request.set_coarse_path("paths/edge-coarse");
+  fine_request.set_mode(static_cast<v1::FineTeachMode>(7));
+  TeachFine(fine_request, &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << status.error_message();
+  EXPECT_EQ(ReasonAndField(status).second, "mode");
+  fine_request.set_mode(v1::FINE_TEACH_MODE_CONTINUOUS);
+  fine_request.set_speed_mm_per_s(500.0);
+  TeachFine(fine_request, &status);
+  EXPECT_EQ(ReasonAndField(status).second, "speed_mm_per_s");
+
   // A teach cancelled on the way stores nothing.
   LookAt(start);
   request.set_path_id("edge-cancelled");
@@ -376,11 +496,113 @@ TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
   const v1::Operation cancelled = WaitDone(again.name());
   ASSERT_TRUE(cancelled.has_error());
   EXPECT_EQ(cancelled.error().code(), grpc::StatusCode::CANCELLED);
-  grpc::ClientContext list_context;
-  v1::ListPathsResponse listed;
-  ASSERT_TRUE(teaching_stub_->ListPaths(&list_context, {}, &listed).ok());
-  ASSERT_EQ(listed.paths_size(), 1);
-  EXPECT_EQ(listed.paths(0).name(), "paths/edge-coarse");
+  EXPECT_EQ(PathNames(), (std::vector<std::string>{"paths/edge-coarse", "paths/edge-fine"}));
+}
+
+// Default errors (the arm's kinematic errors unknown to the controller): a fine pass with the
+// latched poses 1 s late is paired profile by profile, so it gives the path a pass without the
+// spikes gives. A profile given another's pose (the pose that has arrived last, 1 s = 10 mm
+// back) would shift the path by up to 10 mm along the edge and off it in the bend.
+class FineTeachingLatencyTest : public CoarseTeachingTest {
+ protected:
+  void ConfigureMock(sim::MockCellConfig& /*config*/) override {}
+};
+
+TEST_F(FineTeachingLatencyTest, EveryProfileIsPairedWithItsOwnPoseThroughOneSecondSpikes) {
+  const std::size_t first = 900;  // the middle 120 mm of the edge, with its tight bend
+  const std::size_t last = 2100;
+  LookAt(first);
+  v1::CreateEdgeModelRequest create;
+  create.set_edge_model_id("fillet");
+  create.set_type(v1::EDGE_TYPE_FILLET);
+  create.set_region_y_min_mm(-12.0);
+  create.set_region_y_max_mm(12.0);
+  {
+    grpc::ClientContext context;
+    v1::CreateEdgeModelResponse created;
+    const grpc::Status s = teaching_stub_->CreateEdgeModel(&context, create, &created);
+    ASSERT_TRUE(s.ok()) << s.error_message();
+  }
+  // The laser calibration and the coarse path come from the mock's truth (the pairing is under
+  // test, not the calibration or the coarse teach): the true mounting, and the true feature
+  // curve every 10 mm (off by the arm's error in the controller's nominal coordinates, well
+  // within what the laser sees).
+  cell_->WithDatabase([&](storage::Database& db) {
+    storage::Calibration laser;
+    laser.id = "laser-truth";
+    laser.kind = storage::CalibrationKind::kLaser;
+    laser.T_wrist_x = Pose::FromIsometry(mock_->Truth().T_wrist_laser());
+    laser.T_wrist_x->orientation.normalize();
+    laser.produced_by = "test: the mock cell's true mounting";
+    storage::CalibrationRepository(db).Create(laser, storage::Activation::kActivate);
+    std::vector<Pose> poses;
+    for (std::size_t i = first; i <= last; i += 100) {
+      const Eigen::Vector3d tangent = (feature_[i + 5] - feature_[i - 5]).normalized();
+      poses.push_back(Pose::FromIsometry(
+          teaching::FeatureFrame(feature_[i], tangent, (corner_[i] - feature_[i]).normalized())));
+      poses.back().orientation.normalize();
+    }
+    storage::Path coarse;
+    coarse.id = "mid-coarse";
+    coarse.display_name = coarse.id;
+    coarse.kind = storage::PathKind::kCoarse;
+    coarse.edge_model_id = "fillet";
+    coarse.calibration_ids = {"laser-truth"};
+    coarse.produced_by = "test: the true feature curve";
+    storage::PathRepository(db).Create(coarse, poses);
+  });
+
+  v1::TeachFinePathRequest request;
+  request.set_coarse_path("paths/mid-coarse");
+  request.set_path_id("fine-steady");
+  const v1::TeachFinePathResult steady = TeachFineToEnd(request);
+  {
+    grpc::ClientContext context;
+    v1::InjectRobotFaultRequest spike;
+    spike.set_fault(v1::ROBOT_FAULT_LATENCY_SPIKE);
+    spike.set_latency_ms(1000);
+    spike.set_window_ms(60000);
+    v1::InjectRobotFaultResponse injected;
+    ASSERT_TRUE(sim_stub_->InjectRobotFault(&context, spike, &injected).ok());
+  }
+  request.set_path_id("fine-spiked");
+  const v1::TeachFinePathResult spiked = TeachFineToEnd(request);
+
+  const std::vector<Eigen::Vector3d> a = PathPositions("paths/fine-steady");
+  const std::vector<Eigen::Vector3d> b = PathPositions("paths/fine-spiked");
+  ASSERT_GE(a.size(), 2U);
+  ASSERT_GE(b.size(), 2U);
+  double worst = 0.0;
+  double sum = 0.0;
+  for (const Eigen::Vector3d& q : b) {
+    double best = std::numeric_limits<double>::infinity();
+    for (std::size_t i = 0; i + 1 < a.size(); ++i) {
+      const Eigen::Vector3d d = a[i + 1] - a[i];
+      const double t = std::clamp((q - a[i]).dot(d) / d.squaredNorm(), 0.0, 1.0);
+      best = std::min(best, (a[i] + t * d - q).norm());
+    }
+    worst = std::max(worst, best);
+    sum += best * best;
+  }
+  const double rms = std::sqrt(sum / static_cast<double>(b.size()));
+  const double ends = std::max((a.front() - b.front()).norm(), (a.back() - b.back()).norm());
+  std::printf(
+      "[figure] fine pass with 1 s latency spikes (default errors): %lld profiles, %lld paired, "
+      "%lld unpaired, %lld outliers (steady pass: %lld profiles, %lld outliers); largest pose "
+      "delay %.2f s; path %.4f mm RMS, %.4f mm max from the steady pass's, ends %.4f mm apart\n",
+      static_cast<long long>(spiked.profile_count()), static_cast<long long>(spiked.paired_count()),
+      static_cast<long long>(spiked.unpaired_count()),
+      static_cast<long long>(spiked.outlier_count()),
+      static_cast<long long>(steady.profile_count()),
+      static_cast<long long>(steady.outlier_count()), Seconds(spiked.max_pose_delay()), rms, worst,
+      ends);
+  EXPECT_GE(Seconds(spiked.max_pose_delay()), 1.0);  // the spikes were there
+  EXPECT_EQ(spiked.unpaired_count(), 0);
+  EXPECT_EQ(spiked.paired_count(), spiked.profile_count());
+  EXPECT_LE(spiked.outlier_count(), steady.outlier_count() + spiked.profile_count() / 200);
+  EXPECT_LT(rms, 0.02);
+  EXPECT_LT(worst, 0.06);
+  EXPECT_LT(ends, 0.1);
 }
 
 }  // namespace

@@ -21,5 +21,7 @@ CoarseTeachRequest FromProto(const cell::v1::TeachCoarsePathRequest& request);
 /// With the poses when given.
 cell::v1::Path ToProto(const storage::Path& path, const std::vector<Pose>* poses);
 cell::v1::TeachCoarsePathResult ToProto(const CoarseTeachResult& result);
+FineTeachRequest FromProto(const cell::v1::TeachFinePathRequest& request);
+cell::v1::TeachFinePathResult ToProto(const FineTeachResult& result);
 
 }  // namespace cellsrv::api

@@ -32,6 +32,9 @@ class TeachingServiceImpl final : public cell::v1::TeachingService::Service {
   grpc::Status TeachCoarsePath(grpc::ServerContext* context,
                                const cell::v1::TeachCoarsePathRequest* request,
                                cell::v1::TeachCoarsePathResponse* response) override;
+  grpc::Status TeachFinePath(grpc::ServerContext* context,
+                             const cell::v1::TeachFinePathRequest* request,
+                             cell::v1::TeachFinePathResponse* response) override;
   grpc::Status GetPath(grpc::ServerContext* context, const cell::v1::GetPathRequest* request,
                        cell::v1::GetPathResponse* response) override;
   grpc::Status ListPaths(grpc::ServerContext* context, const cell::v1::ListPathsRequest* request,

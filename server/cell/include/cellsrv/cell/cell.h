@@ -273,6 +273,11 @@ class Cell {
   /// active laser calibration); result CoarseTeachResult, a coarse path stored.
   OperationSnapshot StartTeachCoarsePath(const CoarseTeachRequest& request,
                                          const CommandContext& command);
+  /// Validates and starts fine teaching along a stored coarse path (holds the robot and the
+  /// scanner; needs an active laser calibration); result FineTeachResult, a fine path stored. A
+  /// scanner that fails on the way ends it kUnavailable SCANNER_FAULT; nothing is stored then.
+  OperationSnapshot StartTeachFinePath(const FineTeachRequest& request,
+                                       const CommandContext& command);
 
   /// Starts an online copy of the database into data_dir/backups/<backup_id>.sqlite3. An empty
   /// id becomes "cell-YYYYMMDD-HHMMSS". Throws kInvalidArgument (field `backup_id`) for a bad id
@@ -312,6 +317,11 @@ class Cell {
   // Stores a procedure's calibration (active unless keep_current) and, for an active tool
   // calibration, sets the controller's tool.
   storage::Calibration StoreCalibration(const storage::Calibration& calibration, bool keep_current);
+  // The path id a teach will store: `requested` checked (kInvalidArgument naming `path_id`,
+  // kAlreadyExists PATH_EXISTS), or a new "{prefix}-YYYYMMDD-HHMMSS[-N]".
+  std::string NewPathId(const std::string& prefix, const std::string& requested);
+  // The active laser calibration (kFailedPrecondition NO_LASER_CALIBRATION without one).
+  storage::Calibration ActiveLaserCalibration();
   // One profile snapshot with its latched pose, inside an operation holding the scanner
   // (kDeadlineExceeded POSE_TIMEOUT when the pose does not come).
   ScanSample SnapshotWithPose(OperationContext& context);

@@ -16,6 +16,7 @@
 #include "cellsrv/storage/edge_model_repository.h"
 #include "cellsrv/storage/path_repository.h"
 #include "cellsrv/teaching/edge_model.h"
+#include "cellsrv/teaching/fine_path.h"
 
 namespace cellsrv {
 
@@ -90,6 +91,44 @@ struct CoarseTeachResult {
   std::string stop_detail;  ///< The figures behind it.
   double length_mm = 0.0;
   double cell_time_s = 0.0;  ///< Cell time of the whole teach.
+};
+
+/// Fine teaching (docs/teaching.md "Fine paths"): the laser follows a coarse path with its plane
+/// perpendicular to it, every profile is located and taken into the base frame through its own
+/// latched pose and the active laser calibration, and the points become a fine path
+/// (teaching::BuildFinePath).
+struct FineTeachRequest {
+  std::string path_id;  ///< Empty: generated ("fine-YYYYMMDD-HHMMSS[-N]").
+  std::string display_name;
+  std::string coarse_path_id;  ///< Required; a coarse path.
+  /// false: continuous blended motion, scanner free-running, paired scans. true: steps of
+  /// look_spacing_mm, a snapshot at rest each.
+  bool stop_and_look = false;
+  /// +1: the laser's x along the path (its travel direction), -1: against it; as the coarse
+  /// path was taught, so that the profile shows the feature as the edge model learned it.
+  int direction = 1;
+  double speed_mm_per_s = 10.0;  ///< Continuous: of the laser's feature point, (0, 100].
+  double rate_hz = 500.0;        ///< Continuous: (0, the scanner's maximum].
+  double look_spacing_mm = 0.5;  ///< Stop and look: [0.1, 10].
+  /// Smoothing and resampling; smoothing_mm 0: 2 mm (continuous) or 8 look spacings.
+  teaching::FinePathSettings path;
+};
+
+struct FineTeachResult {
+  storage::Path path;  ///< As stored (kFine).
+  std::string coarse_path_id;
+  std::uint64_t first_sequence = 0;  ///< Of the pass's profiles.
+  std::uint64_t last_sequence = 0;
+  std::int64_t profile_count = 0;
+  std::int64_t paired_count = 0;
+  std::int64_t unpaired_count = 0;  ///< Left out: their pose did not arrive in time.
+  std::int64_t dropped_count = 0;   ///< Lost by the scanner's buffer during the pass.
+  std::int64_t located_count = 0;
+  std::int64_t not_located_count = 0;
+  teaching::FinePathResult fine;  ///< The builder's figures (its poses are the path's).
+  CellDuration max_pose_delay{0};
+  double cell_time_s = 0.0;       ///< The whole teach, approach included.
+  double measuring_time_s = 0.0;  ///< The measuring motion alone.
 };
 
 }  // namespace cellsrv

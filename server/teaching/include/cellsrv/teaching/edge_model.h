@@ -285,4 +285,11 @@ void LocateEdge(const EdgeModel& model, const Profile& profile, const EdgeSettin
 EdgeLocateResult LocateEdge(const EdgeModel& model, const Profile& profile,
                             const EdgeSettings& settings = {});
 
+/// The stated rule for an ambiguous (or any) locate: the in-range candidate nearest to
+/// `expected_mm` (where the laser was put to see the feature), if it lies within
+/// `max_distance_mm` of it; nullptr otherwise, and when the result has no candidate (not found).
+const EdgeCandidate* NearestCandidate(const EdgeLocateResult& result,
+                                      const Eigen::Vector2d& expected_mm,
+                                      double max_distance_mm = 1e9);
+
 }  // namespace cellsrv::teaching
