@@ -506,52 +506,58 @@ TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
 class FineTeachingLatencyTest : public CoarseTeachingTest {
  protected:
   void ConfigureMock(sim::MockCellConfig& /*config*/) override {}
+
+  // An edge model, a laser calibration and a coarse path "paths/mid-coarse" over the middle
+  // 120 mm of the edge, with its tight bend (feature points kFirst to kLast).
+  void StoreModelCalibrationAndCoarsePath() {
+    LookAt(kFirst);
+    v1::CreateEdgeModelRequest create;
+    create.set_edge_model_id("fillet");
+    create.set_type(v1::EDGE_TYPE_FILLET);
+    create.set_region_y_min_mm(-12.0);
+    create.set_region_y_max_mm(12.0);
+    {
+      grpc::ClientContext context;
+      v1::CreateEdgeModelResponse created;
+      const grpc::Status s = teaching_stub_->CreateEdgeModel(&context, create, &created);
+      EXPECT_TRUE(s.ok()) << s.error_message();
+    }
+    // The laser calibration and the coarse path come from the mock's truth (the pairing is under
+    // test, not the calibration or the coarse teach): the true mounting, and the true feature
+    // curve every 10 mm (off by the arm's error in the controller's nominal coordinates, well
+    // within what the laser sees).
+    cell_->WithDatabase([&](storage::Database& db) {
+      storage::Calibration laser;
+      laser.id = "laser-truth";
+      laser.kind = storage::CalibrationKind::kLaser;
+      laser.T_wrist_x = Pose::FromIsometry(mock_->Truth().T_wrist_laser());
+      laser.T_wrist_x->orientation.normalize();
+      laser.produced_by = "test: the mock cell's true mounting";
+      storage::CalibrationRepository(db).Create(laser, storage::Activation::kActivate);
+      std::vector<Pose> poses;
+      for (std::size_t i = kFirst; i <= kLast; i += 100) {
+        const Eigen::Vector3d tangent = (feature_[i + 5] - feature_[i - 5]).normalized();
+        poses.push_back(Pose::FromIsometry(
+            teaching::FeatureFrame(feature_[i], tangent, (corner_[i] - feature_[i]).normalized())));
+        poses.back().orientation.normalize();
+      }
+      storage::Path coarse;
+      coarse.id = "mid-coarse";
+      coarse.display_name = coarse.id;
+      coarse.kind = storage::PathKind::kCoarse;
+      coarse.edge_model_id = "fillet";
+      coarse.calibration_ids = {"laser-truth"};
+      coarse.produced_by = "test: the true feature curve";
+      storage::PathRepository(db).Create(coarse, poses);
+    });
+  }
+
+  static constexpr std::size_t kFirst = 900;
+  static constexpr std::size_t kLast = 2100;
 };
 
 TEST_F(FineTeachingLatencyTest, EveryProfileIsPairedWithItsOwnPoseThroughOneSecondSpikes) {
-  const std::size_t first = 900;  // the middle 120 mm of the edge, with its tight bend
-  const std::size_t last = 2100;
-  LookAt(first);
-  v1::CreateEdgeModelRequest create;
-  create.set_edge_model_id("fillet");
-  create.set_type(v1::EDGE_TYPE_FILLET);
-  create.set_region_y_min_mm(-12.0);
-  create.set_region_y_max_mm(12.0);
-  {
-    grpc::ClientContext context;
-    v1::CreateEdgeModelResponse created;
-    const grpc::Status s = teaching_stub_->CreateEdgeModel(&context, create, &created);
-    ASSERT_TRUE(s.ok()) << s.error_message();
-  }
-  // The laser calibration and the coarse path come from the mock's truth (the pairing is under
-  // test, not the calibration or the coarse teach): the true mounting, and the true feature
-  // curve every 10 mm (off by the arm's error in the controller's nominal coordinates, well
-  // within what the laser sees).
-  cell_->WithDatabase([&](storage::Database& db) {
-    storage::Calibration laser;
-    laser.id = "laser-truth";
-    laser.kind = storage::CalibrationKind::kLaser;
-    laser.T_wrist_x = Pose::FromIsometry(mock_->Truth().T_wrist_laser());
-    laser.T_wrist_x->orientation.normalize();
-    laser.produced_by = "test: the mock cell's true mounting";
-    storage::CalibrationRepository(db).Create(laser, storage::Activation::kActivate);
-    std::vector<Pose> poses;
-    for (std::size_t i = first; i <= last; i += 100) {
-      const Eigen::Vector3d tangent = (feature_[i + 5] - feature_[i - 5]).normalized();
-      poses.push_back(Pose::FromIsometry(
-          teaching::FeatureFrame(feature_[i], tangent, (corner_[i] - feature_[i]).normalized())));
-      poses.back().orientation.normalize();
-    }
-    storage::Path coarse;
-    coarse.id = "mid-coarse";
-    coarse.display_name = coarse.id;
-    coarse.kind = storage::PathKind::kCoarse;
-    coarse.edge_model_id = "fillet";
-    coarse.calibration_ids = {"laser-truth"};
-    coarse.produced_by = "test: the true feature curve";
-    storage::PathRepository(db).Create(coarse, poses);
-  });
-
+  StoreModelCalibrationAndCoarsePath();
   v1::TeachFinePathRequest request;
   request.set_coarse_path("paths/mid-coarse");
   request.set_path_id("fine-steady");
@@ -603,6 +609,50 @@ TEST_F(FineTeachingLatencyTest, EveryProfileIsPairedWithItsOwnPoseThroughOneSeco
   EXPECT_LT(rms, 0.02);
   EXPECT_LT(worst, 0.06);
   EXPECT_LT(ends, 0.1);
+}
+
+// Stop and look (a look at rest every millimetre, slower) gives the path continuous motion
+// gives.
+TEST_F(FineTeachingLatencyTest, StopAndLookGivesThePathContinuousMotionGives) {
+  StoreModelCalibrationAndCoarsePath();
+  v1::TeachFinePathRequest request;
+  request.set_coarse_path("paths/mid-coarse");
+  request.set_path_id("fine-continuous");
+  const v1::TeachFinePathResult continuous = TeachFineToEnd(request);
+  request.set_path_id("fine-stop-and-look");
+  request.set_mode(v1::FINE_TEACH_MODE_STOP_AND_LOOK);
+  request.set_look_spacing_mm(1.0);
+  const v1::TeachFinePathResult looked = TeachFineToEnd(request);
+  const std::vector<Eigen::Vector3d> a = PathPositions("paths/fine-continuous");
+  const std::vector<Eigen::Vector3d> b = PathPositions("paths/fine-stop-and-look");
+  ASSERT_GE(a.size(), 2U);
+  ASSERT_GE(b.size(), 2U);
+  double worst = 0.0;
+  double sum = 0.0;
+  for (const Eigen::Vector3d& q : b) {
+    double best = std::numeric_limits<double>::infinity();
+    for (std::size_t i = 0; i + 1 < a.size(); ++i) {
+      const Eigen::Vector3d d = a[i + 1] - a[i];
+      const double t = std::clamp((q - a[i]).dot(d) / d.squaredNorm(), 0.0, 1.0);
+      best = std::min(best, (a[i] + t * d - q).norm());
+    }
+    worst = std::max(worst, best);
+    sum += best * best;
+  }
+  const double rms = std::sqrt(sum / static_cast<double>(b.size()));
+  std::printf(
+      "[figure] stop and look every 1 mm: %lld looks, %lld located, cell time %.1f s (continuous "
+      "%.1f s); path %.4f mm RMS, %.4f mm max from the continuous pass's, lengths %.2f and %.2f "
+      "mm\n",
+      static_cast<long long>(looked.profile_count()),
+      static_cast<long long>(looked.located_count()), Seconds(looked.cell_time()),
+      Seconds(continuous.cell_time()), rms, worst, looked.length_mm(), continuous.length_mm());
+  EXPECT_EQ(looked.paired_count(), looked.profile_count());
+  EXPECT_GT(looked.located_count(), 100);
+  EXPECT_LT(rms, 0.03);
+  EXPECT_LT(worst, 0.1);
+  // The same stretch, to within the look spacing at each end.
+  EXPECT_NEAR(looked.length_mm(), continuous.length_mm(), 2.0);
 }
 
 }  // namespace
