@@ -9,7 +9,6 @@
 #include <map>
 
 #include <fmt/format.h>
-#include <google/protobuf/util/time_util.h>
 
 #include "client.h"
 #include "output.h"
@@ -168,40 +167,9 @@ void PrintVerification(const v1::VerifyCalibrationResult& r) {
 
 // --- the commands -----------------------------------------------------------------------------
 
-template <typename Result, typename Request, typename Response, typename Print>
-int Client::RunCalibration(CalibrationStart<Request, Response> start, const Request& request,
-                           bool detach, Print print) {
-  return WithLease([&](const CommandLease& lease) {
-    grpc::ClientContext context;
-    Deadline(context);
-    lease.Attach(context, detach);
-    Response response;
-    if (const auto status = ((*calibration_).*start)(&context, request, &response); !status.ok()) {
-      return Fail(status);
-    }
-    // The lease is held until the procedure is over: it ending would stop and cancel it.
-    v1::Operation last;
-    if (const int code = Await(response.operation().name(), last); code != kExitOk) return code;
-    if (last.has_error()) return Show(last);
-    Result result;
-    if (!last.response().UnpackTo(&result)) {
-      return Complain(fmt::format("{} answered a {}, not a {}", last.name(),
-                                  last.response().type_url(), Result::descriptor()->full_name()),
-                      kExitServerError);
-    }
-    if (options_.json) {
-      PrintJson(result);
-      return kExitOk;
-    }
-    std::cout << "operation      " << last.name() << "  " << last.metadata().kind() << "  "
-              << SecondsText(last.metadata().end_time() - last.metadata().create_time()) << "\n";
-    return print(result);
-  });
-}
-
 int Client::CalibrateLaser(const v1::CalibrateLaserRequest& request, bool detach) {
-  return RunCalibration<v1::CalibrateLaserResult>(
-      &v1::CalibrationService::Stub::CalibrateLaser, request, detach,
+  return RunProcedure<v1::CalibrateLaserResult>(
+      *calibration_, &v1::CalibrationService::Stub::CalibrateLaser, request, detach,
       [](const v1::CalibrateLaserResult& r) {
         PrintCalibration(r.calibration());
         const auto used = std::count_if(r.sweeps().begin(), r.sweeps().end(),
@@ -218,8 +186,8 @@ int Client::CalibrateLaser(const v1::CalibrateLaserRequest& request, bool detach
 }
 
 int Client::CalibrateTool(const v1::CalibrateToolRequest& request, bool detach) {
-  return RunCalibration<v1::CalibrateToolResult>(
-      &v1::CalibrationService::Stub::CalibrateTool, request, detach,
+  return RunProcedure<v1::CalibrateToolResult>(
+      *calibration_, &v1::CalibrationService::Stub::CalibrateTool, request, detach,
       [](const v1::CalibrateToolResult& r) {
         PrintCalibration(r.calibration());
         double worst_px = 0.0;
@@ -234,8 +202,8 @@ int Client::CalibrateTool(const v1::CalibrateToolRequest& request, bool detach) 
 }
 
 int Client::CalibrateOverhead(const v1::CalibrateOverheadCameraRequest& request, bool detach) {
-  return RunCalibration<v1::CalibrateOverheadCameraResult>(
-      &v1::CalibrationService::Stub::CalibrateOverheadCamera, request, detach,
+  return RunProcedure<v1::CalibrateOverheadCameraResult>(
+      *calibration_, &v1::CalibrationService::Stub::CalibrateOverheadCamera, request, detach,
       [](const v1::CalibrateOverheadCameraResult& r) {
         PrintCalibration(r.calibration());
         std::cout << fmt::format(
@@ -248,8 +216,8 @@ int Client::CalibrateOverhead(const v1::CalibrateOverheadCameraRequest& request,
 }
 
 int Client::VerifyCalibration(const v1::VerifyCalibrationRequest& request, bool detach) {
-  return RunCalibration<v1::VerifyCalibrationResult>(
-      &v1::CalibrationService::Stub::VerifyCalibration, request, detach,
+  return RunProcedure<v1::VerifyCalibrationResult>(
+      *calibration_, &v1::CalibrationService::Stub::VerifyCalibration, request, detach,
       [](const v1::VerifyCalibrationResult& r) {
         PrintVerification(r);
         if (r.holds()) return kExitOk;

@@ -4,15 +4,17 @@
 // (output.h). Commands that move the robot or change a device run holding the control lease
 // (WithLease) for their whole duration; reads never take it. Commands that wait for an
 // operation show its progress and cancel it on Ctrl-C. The calibration commands are in
-// calibrate.cpp.
+// calibrate.cpp, the teaching commands (edge models, locating, teaching, paths) in teach.cpp.
 
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <iostream>
 #include <memory>
 #include <optional>
 #include <string>
 
+#include <google/protobuf/util/time_util.h>
 #include <grpcpp/grpcpp.h>
 
 #include "cell/v1/calibration_service.grpc.pb.h"
@@ -21,10 +23,12 @@
 #include "cell/v1/robot_service.grpc.pb.h"
 #include "cell/v1/sensor_service.grpc.pb.h"
 #include "cell/v1/sim_service.grpc.pb.h"
+#include "cell/v1/teaching_service.grpc.pb.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "lease_keeper.h"
 #include "output.h"
 #include "scan_writer.h"
+#include "teach.h"
 
 namespace cellctl {
 
@@ -114,6 +118,28 @@ class Client {
   int CalibrationActivate(const std::string& name);
   int CalibrationDelete(const std::string& name);
 
+  // --- teaching (teach.cpp)
+  /// Learns and stores an edge model (no lease: it moves nothing).
+  int ModelCreate(const cell::v1::CreateEdgeModelRequest& request);
+  int ModelGet(const std::string& name);
+  /// Every page, oldest first.
+  int ModelList();
+  int ModelDelete(const std::string& name);
+  /// Locates the model in the scanner's latest profile (fetched first and sent with the
+  /// request, so that what is drawn is what was searched): the result, a terminal plot and,
+  /// with `png`, a picture of the profile in the laser plane.
+  int TeachLocate(cell::v1::LocateEdgeRequest request, const std::string& png);
+  /// The teaching operations, started and followed under the lease (`detach`ed if asked), then
+  /// their result's figures (or, with --json, the result message).
+  int TeachCoarse(const cell::v1::TeachCoarsePathRequest& request, bool detach);
+  int TeachFine(const cell::v1::TeachFinePathRequest& request, bool detach);
+  int PathGet(const std::string& name);
+  /// Every page, oldest first; `kind` UNSPECIFIED lists all.
+  int PathList(cell::v1::PathKind kind);
+  int PathDelete(const std::string& name);
+  /// The path with its poses written to `out` (PathFormat, teach.h).
+  int PathExport(const std::string& name, PathFormat format, const std::string& out);
+
   // --- the mock cell
   int SimTruth();
   int SimFault(const cell::v1::InjectRobotFaultRequest& request);
@@ -144,14 +170,13 @@ class Client {
   int Await(const std::string& name, cell::v1::Operation& last);
   // Await, then the outcome (Show); exit status 1 if the operation failed.
   int Follow(const std::string& name, cell::v1::Operation& last);
-  // A calibration procedure (calibrate.cpp): `start` under the lease, Await its operation, then
-  // its failure (Show, exit 1) or its `Result` message as JSON or with `print`.
-  template <typename Request, typename Response>
-  using CalibrationStart = grpc::Status (cell::v1::CalibrationService::Stub::*)(
-      grpc::ClientContext*, const Request&, Response*);
-  template <typename Result, typename Request, typename Response, typename Print>
-  int RunCalibration(CalibrationStart<Request, Response> start, const Request& request, bool detach,
-                     Print print);
+  // A procedure that moves the robot (a calibration, a teach): `start` under the lease, Await
+  // its operation, then its failure (Show, exit 1) or its `Result` message as JSON or with
+  // `print` (which returns the exit status).
+  template <typename Result, typename Stub, typename Request, typename Response, typename Print>
+  int RunProcedure(Stub& stub,
+                   grpc::Status (Stub::*start)(grpc::ClientContext*, const Request&, Response*),
+                   const Request& request, bool detach, Print print);
   int Show(const cell::v1::Operation& op);
 
   Options options_;
@@ -162,6 +187,7 @@ class Client {
   std::unique_ptr<cell::v1::OperationsService::Stub> ops_;
   std::unique_ptr<cell::v1::SimService::Stub> sim_;
   std::unique_ptr<cell::v1::CalibrationService::Stub> calibration_;
+  std::unique_ptr<cell::v1::TeachingService::Stub> teaching_;
   std::unique_ptr<grpc::health::v1::Health::Stub> health_;
 };
 
@@ -181,6 +207,39 @@ int Client::Call(Stub& stub,
     print(response);
   }
   return kExitOk;
+}
+
+template <typename Result, typename Stub, typename Request, typename Response, typename Print>
+int Client::RunProcedure(Stub& stub,
+                         grpc::Status (Stub::*start)(grpc::ClientContext*, const Request&,
+                                                     Response*),
+                         const Request& request, bool detach, Print print) {
+  return WithLease([&](const CommandLease& lease) {
+    grpc::ClientContext context;
+    Deadline(context);
+    lease.Attach(context, detach);
+    Response response;
+    if (const auto status = (stub.*start)(&context, request, &response); !status.ok()) {
+      return Fail(status);
+    }
+    // The lease is held until the procedure is over: it ending would stop and cancel it.
+    cell::v1::Operation last;
+    if (const int code = Await(response.operation().name(), last); code != kExitOk) return code;
+    if (last.has_error()) return Show(last);
+    Result result;
+    if (!last.response().UnpackTo(&result)) {
+      return Complain(last.name() + " answered a " + last.response().type_url() + ", not a " +
+                          Result::descriptor()->full_name(),
+                      kExitServerError);
+    }
+    if (options_.json) {
+      PrintJson(result);
+      return kExitOk;
+    }
+    std::cout << "operation      " << last.name() << "  " << last.metadata().kind() << "  "
+              << SecondsText(last.metadata().end_time() - last.metadata().create_time()) << "\n";
+    return print(result);
+  });
 }
 
 }  // namespace cellctl

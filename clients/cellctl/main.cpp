@@ -34,20 +34,36 @@
 //             calibrate overhead [--id ID] [--name NAME] [--keep-current] [--detach] |
 //             calibrate verify [NAME | --kind laser|tool] [--tolerance-mm T] [--detach] |
 //             calibration list [--kind laser|tool|overhead] | calibration show NAME |
-//             calibration activate NAME | calibration delete NAME
+//             calibration activate NAME | calibration delete NAME |
+//             model create --type fillet|corner|step|groove|lap --region Y_MIN Y_MAX [--id ID]
+//                          [--name NAME] | model get NAME | model list | model delete NAME |
+//             teach locate --model NAME [--png FILE] [--search Y_MIN Y_MAX] |
+//             teach coarse --model NAME [--direction +x|-x] [--spacing MM] [--max-length MM]
+//                          [--step-speed-fraction F] [--start-pose X,Y,Z,QW,QX,QY,QZ] [--id ID]
+//                          [--name NAME] [--detach] |
+//             teach fine --coarse PATH [--mode continuous|stop-and-look] [--speed MM_PER_S]
+//                        [--rate-hz R] [--spacing MM] [--smoothing MM] [--look-spacing MM]
+//                        [--id ID] [--name NAME] [--detach] |
+//             path get NAME | path list [--kind coarse|fine] | path delete NAME |
+//             path export NAME --format csv|json|ply --out FILE
 //
 // Commands that move the robot or change a device (robot move, jog, reset, tool; scanner start,
-// stop, trigger, scan; calibrate; calibration activate of a tool calibration) take the cell's
+// stop, trigger, scan; calibrate; calibration activate of a tool calibration; teach coarse and
+// fine) take the cell's
 // control lease for as long as they run, named by --client-name (default cellctl@<hostname>),
 // or use the lease given with --lease-id (e.g. one that `cellctl lease hold` keeps). robot stop
 // never needs it.
 //
-// Commands that wait for an operation (robot move, scanner scan, calibrate) show its progress:
+// Commands that wait for an operation (robot move, scanner scan, calibrate, teach coarse and
+// fine) show its progress:
 // one line redrawn in place on a terminal, a line per stage and per 10 % otherwise. Ctrl-C asks
 // the server to cancel the operation and waits for it to end (a second Ctrl-C quits at once).
 // calibrate ends with the calibration's quality report (with --json: the result message);
 // calibrate verify exits 1 when the calibration no longer holds. Calibration NAMEs are
-// "calibrations/{id}" or just the id.
+// "calibrations/{id}" or just the id, edge model NAMEs "edgeModels/{id}" or the id, path NAMEs
+// "paths/{id}" or the id. model create and teach locate use the scanner's latest profile (teach
+// locate draws it in the terminal and, with --png, to a PNG file); a feature not found is a
+// result (exit 0). path export writes the path's poses (formats in teach.h).
 //
 // Exit status: 0 on success, 1 when the server answered with an error (printed to stderr as
 // "cellctl: CODE: message (reason R, field F)"), 2 on bad usage, 3 when the server cannot be
@@ -65,6 +81,7 @@
 #include "calibrate.h"
 #include "client.h"
 #include "output.h"
+#include "teach.h"
 
 namespace {
 
@@ -371,6 +388,108 @@ static int Run(int argc, char** argv) {
     sub->add_option("name", calibration_name, "calibrations/{id} or the id")->required();
   }
 
+  // Teaching. As for calibration, the server checks the values (INVALID_ARGUMENT naming the
+  // field); 0 and unset mean its defaults.
+  auto* model = cli.add_subcommand("model", "edge models: learn, show, list, delete");
+  model->require_subcommand(1);
+  auto* model_create = model->add_subcommand(
+      "create", "learn an edge model from the scanner's latest profile and a region of it");
+  std::string model_type, model_id, model_display_name, model_name;
+  std::vector<double> region;
+  model_create->add_option("--type", model_type, "fillet, corner, step, groove or lap")
+      ->required()
+      ->check(CLI::IsMember({"fillet", "corner", "step", "groove", "lap"}));
+  model_create
+      ->add_option("--region", region,
+                   "Y_MIN Y_MAX: the y range of the profile with the feature and some of its "
+                   "faces [mm]")
+      ->required()
+      ->expected(2);
+  model_create->add_option("--id", model_id,
+                           "edge model id ([a-z][a-z0-9-]*); default from the time");
+  model_create->add_option("--name", model_display_name, "a name for people (default: the id)");
+  auto* model_get = model->add_subcommand("get", "one edge model with its figures");
+  auto* model_list = model->add_subcommand("list", "edge models, oldest first");
+  auto* model_delete = model->add_subcommand("delete", "delete one no path was taught with");
+  for (auto* sub : {model_get, model_delete}) {
+    sub->add_option("name", model_name, "edgeModels/{id} or the id")->required();
+  }
+
+  auto* teach = cli.add_subcommand(
+      "teach", "locate the feature; teach coarse and fine paths (these hold the lease; wait)");
+  teach->require_subcommand(1);
+  auto* teach_locate = teach->add_subcommand(
+      "locate", "locate an edge model in the scanner's latest profile and draw it");
+  std::string locate_model, locate_png;
+  std::vector<double> search;
+  teach_locate->add_option("--model", locate_model, "edgeModels/{id} or the id")->required();
+  teach_locate->add_option("--png", locate_png, "also draw the profile and the result to a PNG");
+  teach_locate->add_option("--search", search, "Y_MIN Y_MAX: search only this window [mm]")
+      ->expected(2);
+  std::string teach_id, teach_display_name;
+  bool teach_detach = false;
+  const auto teach_common = [&](CLI::App* sub) {
+    sub->add_option("--id", teach_id, "path id ([a-z][a-z0-9-]*); default from the time");
+    sub->add_option("--name", teach_display_name, "a name for people (default: the id)");
+    sub->add_flag("--detach", teach_detach,
+                  "start it detached from the lease (if the server allows it)");
+  };
+  auto* teach_coarse = teach->add_subcommand(
+      "coarse", "teach a coarse path stop and look from where the laser looks");
+  teach_common(teach_coarse);
+  std::string coarse_model, direction, start_pose;
+  double coarse_spacing_mm = 0.0, max_length_mm = 0.0, step_speed_fraction = 0.0;
+  teach_coarse->add_option("--model", coarse_model, "edgeModels/{id} or the id")->required();
+  teach_coarse->add_option("--direction", direction, "+x (default) or -x: along the laser's x")
+      ->check(CLI::IsMember({"+x", "-x"}));
+  teach_coarse->add_option("--spacing", coarse_spacing_mm,
+                           "between the points [mm], 1 to 50 "
+                           "(default 10)");
+  teach_coarse->add_option("--max-length", max_length_mm,
+                           "stop after this length [mm] "
+                           "(default 2000)");
+  teach_coarse->add_option("--step-speed-fraction", step_speed_fraction,
+                           "speed of the steps, (0, 1] of each joint's maximum (default 0.25)");
+  auto* start_pose_opt =
+      teach_coarse->add_option("--start-pose", start_pose,
+                               "X,Y,Z (mm),QW,QX,QY,QZ: T_base_tool of the first look "
+                               "(default: where the robot is)");
+  auto* teach_fine = teach->add_subcommand(
+      "fine", "teach a fine path along a coarse one (continuous motion, paired scans)");
+  teach_common(teach_fine);
+  std::string coarse_path, fine_mode;
+  double fine_speed = 0.0, fine_rate_hz = 0.0, fine_spacing_mm = 0.0, smoothing_mm = 0.0,
+         look_spacing_mm = 0.0;
+  teach_fine->add_option("--coarse", coarse_path, "the coarse path: paths/{id} or the id")
+      ->required();
+  teach_fine->add_option("--mode", fine_mode, "continuous (default) or stop-and-look")
+      ->check(CLI::IsMember({"continuous", "stop-and-look"}));
+  teach_fine->add_option("--speed", fine_speed,
+                         "continuous: along the path [mm/s], (0, 100] "
+                         "(default 10)");
+  teach_fine->add_option("--rate-hz", fine_rate_hz, "continuous: scanner rate (default 500)");
+  teach_fine->add_option("--spacing", fine_spacing_mm, "between the fine poses [mm] (default 0.5)");
+  teach_fine->add_option("--smoothing", smoothing_mm, "half-width of the smoothing [mm]");
+  teach_fine->add_option("--look-spacing", look_spacing_mm,
+                         "stop-and-look: between the looks [mm] (default 0.5)");
+
+  auto* path = cli.add_subcommand("path", "taught paths: show, list, delete, export");
+  path->require_subcommand(1);
+  std::string path_name, path_kind, export_format, export_out;
+  auto* path_get = path->add_subcommand("get", "one path: figures, first and last pose");
+  auto* path_list = path->add_subcommand("list", "paths, oldest first");
+  path_list->add_option("--kind", path_kind, "only this kind")
+      ->check(CLI::IsMember({"coarse", "fine"}));
+  auto* path_delete = path->add_subcommand("delete", "delete one no run executed");
+  auto* path_export = path->add_subcommand("export", "write a path's poses to a file");
+  for (auto* sub : {path_get, path_delete, path_export}) {
+    sub->add_option("name", path_name, "paths/{id} or the id")->required();
+  }
+  path_export->add_option("--format", export_format, "csv, json or ply")
+      ->required()
+      ->check(CLI::IsMember({"csv", "json", "ply"}));
+  path_export->add_option("--out", export_out, "file to write")->required();
+
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -564,6 +683,66 @@ static int Run(int argc, char** argv) {
   if (*cal_show) return client.CalibrationShow(calibration_name);
   if (*cal_activate) return client.CalibrationActivate(calibration_name);
   if (*cal_delete) return client.CalibrationDelete(calibration_name);
+  if (*model_create) {
+    v1::CreateEdgeModelRequest request;
+    request.set_edge_model_id(model_id);
+    request.set_display_name(model_display_name);
+    request.set_type(*cellctl::EdgeTypeFromWord(model_type));
+    request.set_region_y_min_mm(region[0]);
+    request.set_region_y_max_mm(region[1]);
+    return client.ModelCreate(request);
+  }
+  if (*model_get) return client.ModelGet(model_name);
+  if (*model_list) return client.ModelList();
+  if (*model_delete) return client.ModelDelete(model_name);
+  if (*teach_locate) {
+    v1::LocateEdgeRequest request;
+    request.set_edge_model(cellctl::EdgeModelName(locate_model));
+    if (!search.empty()) {
+      // Both 0 on the wire means the whole profile: a window must have some width.
+      if (!(search[1] > search[0])) return Usage("--search needs Y_MIN < Y_MAX");
+      request.set_search_y_min_mm(search[0]);
+      request.set_search_y_max_mm(search[1]);
+    }
+    return client.TeachLocate(request, locate_png);
+  }
+  if (*teach_coarse) {
+    v1::TeachCoarsePathRequest request;
+    request.set_path_id(teach_id);
+    request.set_display_name(teach_display_name);
+    request.set_edge_model(cellctl::EdgeModelName(coarse_model));
+    if (*start_pose_opt &&
+        !ParsePose("--start-pose", start_pose, request.mutable_start_tool_pose())) {
+      return kExitUsage;
+    }
+    if (!direction.empty()) request.set_direction(*cellctl::TravelDirectionFromWord(direction));
+    request.set_spacing_mm(coarse_spacing_mm);
+    request.set_max_length_mm(max_length_mm);
+    request.set_step_speed_fraction(step_speed_fraction);
+    return client.TeachCoarse(request, teach_detach);
+  }
+  if (*teach_fine) {
+    v1::TeachFinePathRequest request;
+    request.set_path_id(teach_id);
+    request.set_display_name(teach_display_name);
+    request.set_coarse_path(cellctl::PathName(coarse_path));
+    if (!fine_mode.empty()) request.set_mode(*cellctl::FineTeachModeFromWord(fine_mode));
+    request.set_speed_mm_per_s(fine_speed);
+    request.set_rate_hz(fine_rate_hz);
+    request.set_spacing_mm(fine_spacing_mm);
+    request.set_smoothing_mm(smoothing_mm);
+    request.set_look_spacing_mm(look_spacing_mm);
+    return client.TeachFine(request, teach_detach);
+  }
+  if (*path_get) return client.PathGet(path_name);
+  if (*path_list) {
+    return client.PathList(path_kind.empty() ? v1::PATH_KIND_UNSPECIFIED
+                                             : *cellctl::PathKindFromWord(path_kind));
+  }
+  if (*path_delete) return client.PathDelete(path_name);
+  if (*path_export) {
+    return client.PathExport(path_name, *cellctl::PathFormatFromWord(export_format), export_out);
+  }
   return kExitUsage;
 }
 

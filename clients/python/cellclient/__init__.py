@@ -25,6 +25,17 @@ Calibrations (``with cell.lease():``; each call waits for its operation)::
         print(calibration_report(result.calibration))
         print(cell.verify_calibration(kind="LASER").summary)
 
+Teaching (edge models need no lease; the teaching calls wait for their operation)::
+
+    with CellClient() as cell:
+        model = cell.create_edge_model("FILLET", -12.0, 12.0, edge_model_id="fillet")
+        found = cell.locate_edge("fillet")       # in the scanner's latest profile
+        print(found.status, found.point_y_mm, found.point_z_mm, found.orientation_deg)
+        with cell.lease():
+            coarse = cell.teach_coarse_path("fillet", max_length_mm=100,
+                                            progress=ProgressPrinter())
+        cell.export_path(coarse.path.name, "csv", "coarse.csv")
+
 The generated modules (``cell.v1.*_pb2``, ``google.rpc.*_pb2``, ``grpc_std.*``) come from the
 CMake target ``cell_proto_python``; put ``<build>/python`` on ``PYTHONPATH``.
 """
@@ -35,11 +46,14 @@ from .client import (
     Stream,
     calibration_name,
     default_client_name,
+    edge_model_name,
     make_pose,
+    path_name,
     unpack_response,
 )
 from .errors import STATUS_DETAILS_KEY, CellError, status_code_from_number
 from .lease import LEASE_DETACH_METADATA, LEASE_ID_METADATA, Lease
+from .path_export import PATH_EXPORT_FORMATS, POSE_COLUMNS, PoseRow, path_rows, write_path
 from .report import (
     ProgressPrinter,
     calibration_report,
@@ -52,19 +66,26 @@ __all__ = [
     "DEFAULT_ADDRESS",
     "LEASE_DETACH_METADATA",
     "LEASE_ID_METADATA",
+    "PATH_EXPORT_FORMATS",
+    "POSE_COLUMNS",
     "STATUS_DETAILS_KEY",
     "CellClient",
     "CellError",
     "Lease",
+    "PoseRow",
     "ProgressPrinter",
     "Stream",
     "calibration_name",
     "calibration_report",
     "default_client_name",
+    "edge_model_name",
     "make_pose",
+    "path_name",
+    "path_rows",
     "rpy_deg",
     "standard_deviations",
     "status_code_from_number",
     "unpack_response",
     "verification_report",
+    "write_path",
 ]

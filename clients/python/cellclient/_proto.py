@@ -23,6 +23,8 @@ try:
         sensor_service_pb2_grpc,
         sim_service_pb2,
         sim_service_pb2_grpc,
+        teaching_service_pb2,
+        teaching_service_pb2_grpc,
     )
     from google.rpc import error_details_pb2, status_pb2
     from grpc_std.health.v1 import health_pb2, health_pb2_grpc
@@ -52,4 +54,6 @@ __all__ = [
     "sim_service_pb2",
     "sim_service_pb2_grpc",
     "status_pb2",
+    "teaching_service_pb2",
+    "teaching_service_pb2_grpc",
 ]

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import socket
 from typing import (
-    Any, Callable, Generic, Iterator, List, Optional, Sequence, Type, TypeVar, Union)
+    Any, Callable, Generic, Iterator, List, Mapping, Optional, Sequence, Tuple, Type, TypeVar,
+    Union)
 
 import grpc
 from google.protobuf import duration_pb2
@@ -29,9 +31,12 @@ from ._proto import (
     sensor_service_pb2_grpc,
     sim_service_pb2,
     sim_service_pb2_grpc,
+    teaching_service_pb2,
+    teaching_service_pb2_grpc,
 )
 from .errors import CellError
 from .lease import LEASE_DETACH_METADATA, LEASE_ID_METADATA, Lease
+from .path_export import PATH_EXPORT_FORMATS, write_path
 
 #: Address used when none is given; the server's default listen address.
 DEFAULT_ADDRESS = "127.0.0.1:50051"
@@ -129,6 +134,23 @@ def _calibration_kind(value: Union[int, str, None]) -> int:
 def calibration_name(name_or_id: str) -> str:
     """``"calibrations/{id}"`` from a resource name (returned as is) or a bare id."""
     return name_or_id if "/" in name_or_id else f"calibrations/{name_or_id}"
+
+
+def edge_model_name(name_or_id: str) -> str:
+    """``"edgeModels/{id}"`` from a resource name (returned as is) or a bare id."""
+    return name_or_id if "/" in name_or_id else f"edgeModels/{name_or_id}"
+
+
+def path_name(name_or_id: str) -> str:
+    """``"paths/{id}"`` from a resource name (returned as is) or a bare id."""
+    return name_or_id if "/" in name_or_id else f"paths/{name_or_id}"
+
+
+def _words(value: Union[int, str, None], words: Mapping[str, str]) -> Union[int, str, None]:
+    """cellctl's words for an enum value (``"+x"``, ``"stop-and-look"``) as the value's name."""
+    if isinstance(value, str):
+        return words.get(value.lower(), value.replace("-", "_"))
+    return value
 
 
 def _enum(enum_type: Any, prefix: str, value: Union[int, str]) -> int:
@@ -234,6 +256,7 @@ class CellClient:
         self._sensor = sensor_service_pb2_grpc.SensorServiceStub(self._channel)
         self._sim = sim_service_pb2_grpc.SimServiceStub(self._channel)
         self._calibration = calibration_service_pb2_grpc.CalibrationServiceStub(self._channel)
+        self._teaching = teaching_service_pb2_grpc.TeachingServiceStub(self._channel)
         self._health = health_pb2_grpc.HealthStub(self._channel)
         self._lease: Optional[Lease] = None
 
@@ -865,6 +888,269 @@ class CellClient:
         kind or one that a path, run or reference part used."""
         request = calibration_service_pb2.DeleteCalibrationRequest(name=calibration_name(name))
         self._calibration.DeleteCalibration(request, timeout=self.timeout_s)
+
+    # -- TeachingService -------------------------------------------------------------------
+
+    @_translate_errors
+    def create_edge_model(
+        self,
+        type: Union[int, str],
+        region_y_min_mm: float,
+        region_y_max_mm: float,
+        *,
+        edge_model_id: str = "",
+        display_name: str = "",
+        profile: Optional["sensor_service_pb2.Profile"] = None,
+    ) -> "teaching_service_pb2.EdgeModel":
+        """Learns an edge model from a profile and the y range of it that holds the feature
+        and some of its faces [mm], stores it and returns it (with its sample profile).
+
+        Args:
+            type: ``"FILLET"``, ``"CORNER"``, ``"STEP"``, ``"GROOVE"`` or ``"LAP"`` (any case,
+                with or without ``EDGE_TYPE_``), or the enum's number.
+            region_y_min_mm, region_y_max_mm: The region, ``region_y_max_mm`` above the min.
+            edge_model_id: ``[a-z][a-z0-9-]{0,62}``; empty: ``"edge-"`` and the time.
+            display_name: A name for people; empty: the id.
+            profile: The sample profile; None: the scanner's latest.
+
+        It moves nothing, so it needs no lease.
+
+        Raises:
+            CellError: INVALID_ARGUMENT naming the field (``INVALID_ENUM_VALUE`` for a type the
+                proto does not define, an empty region); FAILED_PRECONDITION
+                ``FEATURE_NOT_LEARNED`` when the region has not the type's shape (the message
+                says why); NOT_FOUND ``NO_PROFILE`` before the scanner's first profile;
+                ALREADY_EXISTS for an id in use.
+        """
+        request = teaching_service_pb2.CreateEdgeModelRequest(
+            edge_model_id=edge_model_id, display_name=display_name,
+            type=_enum(teaching_service_pb2.EdgeType, "EDGE_TYPE_", type),
+            region_y_min_mm=region_y_min_mm, region_y_max_mm=region_y_max_mm)
+        if profile is not None:
+            request.profile.CopyFrom(profile)
+        return self._teaching.CreateEdgeModel(request, timeout=self.timeout_s).edge_model
+
+    @_translate_errors
+    def get_edge_model(self, name: str) -> "teaching_service_pb2.EdgeModel":
+        """The edge model ``name`` (``"edgeModels/{id}"`` or the id), with its sample profile."""
+        request = teaching_service_pb2.GetEdgeModelRequest(name=edge_model_name(name))
+        return self._teaching.GetEdgeModel(request, timeout=self.timeout_s).edge_model
+
+    def iter_edge_models(self, page_size: int = 0) -> Iterator["teaching_service_pb2.EdgeModel"]:
+        """Yields the edge models, oldest first (without their sample profiles), fetching
+        further pages as needed.
+
+        Args:
+            page_size: Edge models per request, 1 to 1000; 0 lets the server choose (50).
+        """
+        request = teaching_service_pb2.ListEdgeModelsRequest(page_size=page_size)
+        while True:
+            try:
+                page = self._teaching.ListEdgeModels(request, timeout=self.timeout_s)
+            except grpc.RpcError as exc:
+                raise CellError.from_rpc_error(exc) from None
+            yield from page.edge_models
+            if not page.next_page_token:
+                return
+            request.page_token = page.next_page_token
+
+    def list_edge_models(self, page_size: int = 0) -> List["teaching_service_pb2.EdgeModel"]:
+        """All edge models, oldest first, following page tokens; see :meth:`iter_edge_models`."""
+        return list(self.iter_edge_models(page_size=page_size))
+
+    @_translate_errors
+    def delete_edge_model(self, name: str) -> None:
+        """Deletes the edge model ``name``; FAILED_PRECONDITION for one a path was taught with."""
+        request = teaching_service_pb2.DeleteEdgeModelRequest(name=edge_model_name(name))
+        self._teaching.DeleteEdgeModel(request, timeout=self.timeout_s)
+
+    @_translate_errors
+    def locate_edge(
+        self,
+        edge_model: str,
+        profile: Optional["sensor_service_pb2.Profile"] = None,
+        search_y_mm: Optional[Tuple[float, float]] = None,
+    ) -> "teaching_service_pb2.LocateEdgeResponse":
+        """Locates the edge model ``edge_model`` (name or id) in ``profile`` (None: the
+        scanner's latest), optionally only in the window ``search_y_mm`` = (y_min, y_max) [mm].
+
+        Returns the response: ``status`` (``EDGE_LOCATE_STATUS_FOUND``, ``NOT_FOUND``,
+        ``AMBIGUOUS``, ``OUT_OF_RANGE``; not found is a result, not an error) with ``message``,
+        the feature point ``point_y_mm``, ``point_z_mm`` in the laser plane, its
+        ``orientation_deg`` and ``score``, every candidate (best first) and the
+        ``profile_sequence``.
+
+        Raises:
+            CellError: NOT_FOUND for an unknown edge model; INVALID_ARGUMENT naming the field.
+        """
+        request = teaching_service_pb2.LocateEdgeRequest(edge_model=edge_model_name(edge_model))
+        if profile is not None:
+            request.profile.CopyFrom(profile)
+        if search_y_mm is not None:
+            y_min, y_max = search_y_mm
+            if not y_max > y_min:
+                raise ValueError(f"search_y_mm needs y_min < y_max, got {search_y_mm}")
+            request.search_y_min_mm, request.search_y_max_mm = y_min, y_max
+        return self._teaching.LocateEdge(request, timeout=self.timeout_s)
+
+    @_translate_errors
+    def _start_teaching(self, method: Any, request: Message, detach: bool) -> Any:
+        return method(
+            request, timeout=self.timeout_s, metadata=self._command_metadata(detach)).operation
+
+    def teach_coarse_path(
+        self,
+        edge_model: str,
+        *,
+        path_id: str = "",
+        display_name: str = "",
+        start_tool_pose: Optional[PoseLike] = None,
+        direction: Union[int, str, None] = None,
+        spacing_mm: float = 0.0,
+        max_length_mm: float = 0.0,
+        step_speed_fraction: float = 0.0,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "teaching_service_pb2.TeachCoarsePathResult":
+        """Teaches a coarse path stop and look along the feature ``edge_model`` finds, and
+        waits for it; needs the lease and an active laser calibration.
+
+        The arguments are ``TeachCoarsePathRequest``'s (0, empty and None mean the server's
+        defaults): ``start_tool_pose`` T_base_tool of the first look (None: where the robot is),
+        ``direction`` ``"PLUS_X"`` or ``"MINUS_X"`` (also ``"+x"``, ``"-x"``) along the laser's
+        x, ``spacing_mm`` 1 to 50 (10), ``max_length_mm`` up to 10000 (2000),
+        ``step_speed_fraction`` (0, 1] (0.25). ``detach``, ``progress`` and ``timeout_s`` as in
+        :meth:`await_operation`; an interrupted wait cancels the teach.
+
+        Returns the result: the stored ``path`` (without poses; :meth:`get_path` has them),
+        every point as seen, ``stop_reason`` and ``stop_detail``, ``length_mm``, ``cell_time``.
+
+        Raises:
+            CellError: INVALID_ARGUMENT naming the field, before anything moves;
+                FAILED_PRECONDITION without a laser calibration, for the feature not found at
+                the start (``FEATURE_NOT_FOUND``) or without the lease (``LEASE_REQUIRED``);
+                NOT_FOUND for an unknown edge model; ABORTED when a device is busy; CANCELLED.
+                A failed or cancelled teach stores nothing.
+        """
+        request = teaching_service_pb2.TeachCoarsePathRequest(
+            path_id=path_id, display_name=display_name, edge_model=edge_model_name(edge_model),
+            direction=_enum(teaching_service_pb2.TravelDirection, "TRAVEL_DIRECTION_",
+                            _words(direction, {"+x": "PLUS_X", "-x": "MINUS_X"}) or 0),
+            spacing_mm=spacing_mm, max_length_mm=max_length_mm,
+            step_speed_fraction=step_speed_fraction)
+        if start_tool_pose is not None:
+            request.start_tool_pose.CopyFrom(_pose(start_tool_pose, "start_tool_pose"))
+        operation = self._start_teaching(self._teaching.TeachCoarsePath, request, detach)
+        return self.await_operation(
+            operation, teaching_service_pb2.TeachCoarsePathResult, progress, timeout_s)
+
+    def teach_fine_path(
+        self,
+        coarse_path: str,
+        *,
+        path_id: str = "",
+        display_name: str = "",
+        mode: Union[int, str, None] = None,
+        speed_mm_per_s: float = 0.0,
+        rate_hz: float = 0.0,
+        spacing_mm: float = 0.0,
+        smoothing_mm: float = 0.0,
+        look_spacing_mm: float = 0.0,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "teaching_service_pb2.TeachFinePathResult":
+        """Teaches a fine path along the coarse path ``coarse_path`` (name or id) and waits for
+        it; needs the lease and an active laser calibration.
+
+        The arguments are ``TeachFinePathRequest``'s (0, empty and None mean the server's
+        defaults): ``mode`` ``"CONTINUOUS"`` (default; blended motion, the scanner
+        free-running, paired scans) or ``"STOP_AND_LOOK"`` (also ``"stop-and-look"``);
+        continuous: ``speed_mm_per_s`` (0, 100] (10), ``rate_hz`` (500); ``spacing_mm`` of the
+        fine poses (0.01, 50] (0.5), ``smoothing_mm`` (spacing, 50]; stop and look:
+        ``look_spacing_mm`` [0.1, 10] (0.5). ``detach``, ``progress`` and ``timeout_s`` as in
+        :meth:`teach_coarse_path`.
+
+        Returns the result: the stored ``path`` (without poses), the profiles' counts (paired,
+        unpaired, dropped, located, outliers), the residuals, the largest gap, ``length_mm``,
+        ``max_pose_delay``, ``cell_time`` and ``measuring_time``.
+
+        Raises:
+            CellError: as :meth:`teach_coarse_path`; UNAVAILABLE when the scanner fails on the
+                way; UNIMPLEMENTED from a server without fine teaching.
+        """
+        request = teaching_service_pb2.TeachFinePathRequest(
+            path_id=path_id, display_name=display_name, coarse_path=path_name(coarse_path),
+            mode=_enum(teaching_service_pb2.FineTeachMode, "FINE_TEACH_MODE_",
+                       _words(mode, {}) or 0),
+            speed_mm_per_s=speed_mm_per_s, rate_hz=rate_hz, spacing_mm=spacing_mm,
+            smoothing_mm=smoothing_mm, look_spacing_mm=look_spacing_mm)
+        operation = self._start_teaching(self._teaching.TeachFinePath, request, detach)
+        return self.await_operation(
+            operation, teaching_service_pb2.TeachFinePathResult, progress, timeout_s)
+
+    @_translate_errors
+    def get_path(self, name: str) -> "teaching_service_pb2.Path":
+        """The path ``name`` (``"paths/{id}"`` or the id) with its poses (``feature_poses``,
+        T_base_feature)."""
+        request = teaching_service_pb2.GetPathRequest(name=path_name(name))
+        return self._teaching.GetPath(request, timeout=self.timeout_s + 30.0).path
+
+    def iter_paths(
+        self, kind: Union[int, str, None] = None, page_size: int = 0
+    ) -> Iterator["teaching_service_pb2.Path"]:
+        """Yields the paths, oldest first (without their poses), optionally of one ``kind``
+        (``"COARSE"`` or ``"FINE"``), fetching further pages as needed.
+
+        Args:
+            page_size: Paths per request, 1 to 1000; 0 lets the server choose (50).
+        """
+        request = teaching_service_pb2.ListPathsRequest(
+            kind=_enum(teaching_service_pb2.PathKind, "PATH_KIND_", kind or 0),
+            page_size=page_size)
+        while True:
+            try:
+                page = self._teaching.ListPaths(request, timeout=self.timeout_s)
+            except grpc.RpcError as exc:
+                raise CellError.from_rpc_error(exc) from None
+            yield from page.paths
+            if not page.next_page_token:
+                return
+            request.page_token = page.next_page_token
+
+    def list_paths(
+        self, kind: Union[int, str, None] = None, page_size: int = 0
+    ) -> List["teaching_service_pb2.Path"]:
+        """All paths (of ``kind``), oldest first, following page tokens; see
+        :meth:`iter_paths`."""
+        return list(self.iter_paths(kind=kind, page_size=page_size))
+
+    @_translate_errors
+    def delete_path(self, name: str) -> None:
+        """Deletes the path ``name``; FAILED_PRECONDITION for one a run executed."""
+        request = teaching_service_pb2.DeletePathRequest(name=path_name(name))
+        self._teaching.DeletePath(request, timeout=self.timeout_s)
+
+    def export_path(
+        self, name: str, format: str, out_path: Union[str, "os.PathLike[str]"]
+    ) -> "teaching_service_pb2.Path":
+        """Writes the path ``name`` with its poses to the file ``out_path`` in ``format``
+        (``"csv"``, ``"json"`` or ``"ply"``: :mod:`cellclient.path_export`, the same files as
+        ``cellctl path export``) and returns the path.
+
+        Raises:
+            CellError: NOT_FOUND for an unknown path.
+            ValueError: another format (before anything is fetched or written).
+            OSError: the file cannot be written.
+        """
+        if format.lower() not in PATH_EXPORT_FORMATS:
+            raise ValueError(
+                f"format {format!r} is not one of {', '.join(PATH_EXPORT_FORMATS)}")
+        path = self.get_path(name)
+        with open(out_path, "w", encoding="utf-8", newline="\n") as out:
+            write_path(path, format, out)
+        return path
 
     # -- SimService (the mock cell only) --------------------------------------------------
 

@@ -200,6 +200,18 @@ def running_server(work: Path, extra_args: Sequence[str] = ()) -> Iterator["Serv
         assert code == 0, f"cell-server exited with {code}:\n{process.log()}"
 
 
+#: ``extra_toml`` for :func:`write_mock_cell_config`: the mock cell's arm without its kinematic
+#: errors (link lengths, twists, joint zeros, gear compliance), its repeatability and the sensors'
+#: defects kept. For tests of the clients, whose procedures must pass their gates whatever the
+#: arm's errors do to them; their accuracy against those errors is the server tests' concern.
+KINEMATIC_ERRORS_OFF_TOML = """[robot.kinematic_errors]
+link_length_sigma_mm = 0.0
+twist_sigma_deg = 0.0
+joint_zero_sigma_deg = 0.0
+compliance_urad_per_nm = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+"""
+
+
 def write_mock_cell_config(
     path: os.PathLike | str, real_time_factor: float = 1.0, extra_toml: str = ""
 ) -> Path:

@@ -6,3 +6,7 @@ cell_add_pytest(python_paired_scans "${CMAKE_CURRENT_SOURCE_DIR}/test_paired_sca
 # The calibration clients: the Python client's calibrate_*, verify_calibration and calibration
 # versions, and cellctl calibrate / calibration, on a mock cell as fast as it runs.
 cell_add_pytest(python_calibration "${CMAKE_CURRENT_SOURCE_DIR}/test_calibration.py" TIMEOUT 900)
+# The teaching clients: the Python client's edge models, locate_edge, coarse (and fine) teaching
+# and path export, and cellctl model / teach / path (the locate PNG, the exports byte for byte),
+# on a mock cell 20 times faster than real time.
+cell_add_pytest(python_teaching "${CMAKE_CURRENT_SOURCE_DIR}/test_teaching.py" TIMEOUT 600)

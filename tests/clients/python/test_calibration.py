@@ -34,7 +34,8 @@ from cellclient import (
     CellClient, CellError, ProgressPrinter, calibration_report, rpy_deg, standard_deviations,
     verification_report)
 from cellclient.testing import (
-    ServerProcess, binary_from_env, running_server, write_mock_cell_config)
+    KINEMATIC_ERRORS_OFF_TOML, ServerProcess, binary_from_env, running_server,
+    write_mock_cell_config)
 from cell.v1 import calibration_service_pb2, geometry_pb2, operation_pb2
 
 #: Simulated seconds per wall second (module docstring).
@@ -43,12 +44,7 @@ REAL_TIME_FACTOR = 20.0
 #: procedures must pass their gates and the re-check must hold whatever the arm's errors do to
 #: them; the procedures' accuracy against those errors is the server tests' concern
 #: (tests/server/api/test_server_calibration.cpp).
-ERRORS_OFF_TOML = """[robot.kinematic_errors]
-link_length_sigma_mm = 0.0
-twist_sigma_deg = 0.0
-joint_zero_sigma_deg = 0.0
-compliance_urad_per_nm = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-"""
+ERRORS_OFF_TOML = KINEMATIC_ERRORS_OFF_TOML
 LASER = calibration_service_pb2.CALIBRATION_KIND_LASER
 TOOL = calibration_service_pb2.CALIBRATION_KIND_TOOL
 FAILED_PRECONDITION = grpc.StatusCode.FAILED_PRECONDITION
