@@ -15,7 +15,8 @@ add_library(cellsrv_cell STATIC
   src/paired_scans.cpp
   src/teaching.cpp
   src/teaching_coarse.cpp
-  src/teaching_fine.cpp)
+  src/teaching_fine.cpp
+  src/teaching_manual.cpp)
 cell_project_target(cellsrv_cell)
 target_include_directories(cellsrv_cell
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"

@@ -110,23 +110,34 @@ cell::v1::EdgeModel ToProto(const EdgeModelRecord& record, bool with_profile) {
   return out;
 }
 
+cell::v1::EdgeLocateStatus ToProto(teaching::EdgeStatus status) {
+  switch (status) {
+    case teaching::EdgeStatus::kOk:
+      return cell::v1::EDGE_LOCATE_STATUS_FOUND;
+    case teaching::EdgeStatus::kAmbiguous:
+      return cell::v1::EDGE_LOCATE_STATUS_AMBIGUOUS;
+    case teaching::EdgeStatus::kOutOfRange:
+      return cell::v1::EDGE_LOCATE_STATUS_OUT_OF_RANGE;
+    default:
+      return cell::v1::EDGE_LOCATE_STATUS_NOT_FOUND;
+  }
+}
+
+cell::v1::EdgeCandidate ToProto(const teaching::EdgeCandidate& c) {
+  cell::v1::EdgeCandidate q;
+  q.set_y_mm(c.point_mm.x());
+  q.set_z_mm(c.point_mm.y());
+  q.set_orientation_deg(RadToDeg(c.orientation_rad));
+  q.set_score(c.score);
+  q.set_in_range(c.in_range);
+  q.set_rms_residual_mm(c.rms_residual_mm);
+  return q;
+}
+
 cell::v1::LocateEdgeResponse ToProto(const LocateEdgeResult& result) {
   cell::v1::LocateEdgeResponse out;
   const teaching::EdgeLocateResult& r = result.located;
-  switch (r.status) {
-    case teaching::EdgeStatus::kOk:
-      out.set_status(cell::v1::EDGE_LOCATE_STATUS_FOUND);
-      break;
-    case teaching::EdgeStatus::kAmbiguous:
-      out.set_status(cell::v1::EDGE_LOCATE_STATUS_AMBIGUOUS);
-      break;
-    case teaching::EdgeStatus::kOutOfRange:
-      out.set_status(cell::v1::EDGE_LOCATE_STATUS_OUT_OF_RANGE);
-      break;
-    default:
-      out.set_status(cell::v1::EDGE_LOCATE_STATUS_NOT_FOUND);
-      break;
-  }
+  out.set_status(ToProto(r.status));
   out.set_message(r.failure_message);
   if (r.ok()) {
     out.set_point_y_mm(r.point_mm.x());
@@ -134,16 +145,97 @@ cell::v1::LocateEdgeResponse ToProto(const LocateEdgeResult& result) {
     out.set_orientation_deg(RadToDeg(r.orientation_rad));
     out.set_score(r.score);
   }
-  for (const teaching::EdgeCandidate& c : r.candidates) {
-    cell::v1::EdgeCandidate* q = out.add_candidates();
-    q->set_y_mm(c.point_mm.x());
-    q->set_z_mm(c.point_mm.y());
-    q->set_orientation_deg(RadToDeg(c.orientation_rad));
-    q->set_score(c.score);
-    q->set_in_range(c.in_range);
-    q->set_rms_residual_mm(c.rms_residual_mm);
-  }
+  for (const teaching::EdgeCandidate& c : r.candidates) *out.add_candidates() = ToProto(c);
   out.set_profile_sequence(result.profile_sequence);
+  return out;
+}
+
+cell::v1::SessionLook ToProto(const SessionLook& look) {
+  cell::v1::SessionLook out;
+  out.set_profile_sequence(look.profile_sequence);
+  out.set_status(ToProto(look.status));
+  out.set_message(look.message);
+  for (const SessionCandidate& c : look.candidates) {
+    cell::v1::SessionCandidate* q = out.add_candidates();
+    *q->mutable_candidate() = ToProto(c.candidate);
+    *q->mutable_position_mm() = ToProtoVector(c.position_mm);
+    q->set_normal_x(c.normal.x());
+    q->set_normal_y(c.normal.y());
+    q->set_normal_z(c.normal.z());
+  }
+  out.set_chosen_candidate(look.chosen);
+  *out.mutable_tool_pose() = ToProto(look.T_base_tool);
+  const Eigen::Vector3d x = look.T_base_laser.linear().col(0);
+  out.set_laser_x_x(x.x());
+  out.set_laser_x_y(x.y());
+  out.set_laser_x_z(x.z());
+  return out;
+}
+
+cell::v1::RecordedPoint ToProto(const RecordedPoint& p) {
+  cell::v1::RecordedPoint out;
+  *out.mutable_position_mm() = ToProtoVector(p.position_mm);
+  out.set_normal_x(p.normal.x());
+  out.set_normal_y(p.normal.y());
+  out.set_normal_z(p.normal.z());
+  out.set_profile_sequence(p.profile_sequence);
+  out.set_score(p.score);
+  out.set_orientation(p.orientation == RecordOrientation::kTool
+                          ? cell::v1::RECORD_ORIENTATION_TOOL
+                          : cell::v1::RECORD_ORIENTATION_FEATURE);
+  out.set_rotation_x_deg(RadToDeg(p.rotation_rad.x()));
+  out.set_rotation_y_deg(RadToDeg(p.rotation_rad.y()));
+  out.set_rotation_z_deg(RadToDeg(p.rotation_rad.z()));
+  return out;
+}
+
+cell::v1::TeachingSession ToProto(const TeachingSession& session) {
+  cell::v1::TeachingSession out;
+  out.set_name("teachingSessions/" + session.id);
+  out.set_edge_model(storage::EdgeModelRepository::ResourceName(session.edge_model_id));
+  out.set_laser_calibration(
+      storage::CalibrationRepository::ResourceName(session.laser_calibration_id));
+  for (const RecordedPoint& p : session.points) *out.add_points() = ToProto(p);
+  if (session.last_look) *out.mutable_last_look() = ToProto(*session.last_look);
+  *out.mutable_create_time() =
+      ToProto(SystemTime(std::chrono::duration_cast<std::chrono::microseconds>(
+          session.create_time.time_since_epoch())));
+  return out;
+}
+
+cell::v1::AlignSensorResult ToProto(const AlignSensorResult& result) {
+  cell::v1::AlignSensorResult out;
+  out.set_tangent_x(result.tangent.x());
+  out.set_tangent_y(result.tangent.y());
+  out.set_tangent_z(result.tangent.z());
+  out.set_points_used(result.points_used);
+  out.set_line_rms_mm(result.line_rms_mm);
+  out.set_rotation_y_deg(RadToDeg(result.rotation_y_rad));
+  out.set_rotation_z_deg(RadToDeg(result.rotation_z_rad));
+  *out.mutable_tool_pose() = ToProto(result.T_base_tool);
+  *out.mutable_look() = ToProto(result.look);
+  return out;
+}
+
+RecordPointRequest FromProto(const cell::v1::RecordPointRequest& r, std::string session_id) {
+  RecordPointRequest out;
+  out.session_id = std::move(session_id);
+  switch (r.orientation()) {
+    case cell::v1::RECORD_ORIENTATION_UNSPECIFIED:
+    case cell::v1::RECORD_ORIENTATION_FEATURE:
+      out.orientation = RecordOrientation::kFeature;
+      break;
+    case cell::v1::RECORD_ORIENTATION_TOOL:
+      out.orientation = RecordOrientation::kTool;
+      break;
+    default:
+      throw Error(ErrorCode::kInvalidArgument, "INVALID_ENUM_VALUE",
+                  fmt::format("orientation = {} is not a RecordOrientation",
+                              static_cast<int>(r.orientation())),
+                  "orientation");
+  }
+  out.rotation_rad = Eigen::Vector3d(DegToRad(r.rotation_x_deg()), DegToRad(r.rotation_y_deg()),
+                                     DegToRad(r.rotation_z_deg()));
   return out;
 }
 

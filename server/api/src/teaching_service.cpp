@@ -15,6 +15,8 @@ void TeachingServiceImpl::RegisterResults(OperationResults& results) {
       [](const CoarseTeachResult& r) { return ToProto(r); });
   results.Register<FineTeachResult, cell::v1::TeachFinePathResult>(
       [](const FineTeachResult& r) { return ToProto(r); });
+  results.Register<AlignSensorResult, cell::v1::AlignSensorResult>(
+      [](const AlignSensorResult& r) { return ToProto(r); });
 }
 
 grpc::Status TeachingServiceImpl::CreateEdgeModel(grpc::ServerContext*,
@@ -94,6 +96,102 @@ grpc::Status TeachingServiceImpl::LocateEdge(grpc::ServerContext*,
       r.search_y_max_mm = request->search_y_max_mm();
     }
     *response = ToProto(ctx_.cell.LocateEdge(r));
+  });
+}
+
+namespace {
+
+std::string SessionId(const std::string& name) {
+  return ParseResourceName(name, "teachingSessions", "name");
+}
+
+}  // namespace
+
+grpc::Status TeachingServiceImpl::CreateTeachingSession(
+    grpc::ServerContext*, const cell::v1::CreateTeachingSessionRequest* request,
+    cell::v1::CreateTeachingSessionResponse* response) {
+  return Handle("TeachingService.CreateTeachingSession", ctx_.gate, [&] {
+    if (request->edge_model().empty()) {
+      throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
+                  "edge_model is required: \"edgeModels/{edge_model}\"", "edge_model");
+    }
+    const std::string model = ParseResourceName(request->edge_model(), "edgeModels", "edge_model");
+    *response->mutable_teaching_session() =
+        ToProto(ctx_.cell.CreateTeachingSession(request->teaching_session_id(), model));
+  });
+}
+
+grpc::Status TeachingServiceImpl::GetTeachingSession(
+    grpc::ServerContext*, const cell::v1::GetTeachingSessionRequest* request,
+    cell::v1::GetTeachingSessionResponse* response) {
+  return Handle("TeachingService.GetTeachingSession", ctx_.gate, [&] {
+    *response->mutable_teaching_session() =
+        ToProto(ctx_.cell.GetTeachingSession(SessionId(request->name())));
+  });
+}
+
+grpc::Status TeachingServiceImpl::DeleteTeachingSession(
+    grpc::ServerContext*, const cell::v1::DeleteTeachingSessionRequest* request,
+    cell::v1::DeleteTeachingSessionResponse*) {
+  return Handle("TeachingService.DeleteTeachingSession", ctx_.gate,
+                [&] { ctx_.cell.DeleteTeachingSession(SessionId(request->name())); });
+}
+
+grpc::Status TeachingServiceImpl::LocateInSession(grpc::ServerContext* context,
+                                                  const cell::v1::LocateInSessionRequest* request,
+                                                  cell::v1::LocateInSessionResponse* response) {
+  return Handle("TeachingService.LocateInSession", ctx_.gate, [&] {
+    *response->mutable_look() =
+        ToProto(ctx_.cell.LocateInSession(SessionId(request->name()), CommandFrom(*context)));
+  });
+}
+
+grpc::Status TeachingServiceImpl::ChooseCandidate(grpc::ServerContext*,
+                                                  const cell::v1::ChooseCandidateRequest* request,
+                                                  cell::v1::ChooseCandidateResponse* response) {
+  return Handle("TeachingService.ChooseCandidate", ctx_.gate, [&] {
+    *response->mutable_look() =
+        ToProto(ctx_.cell.ChooseCandidate(SessionId(request->name()), request->candidate_index()));
+  });
+}
+
+grpc::Status TeachingServiceImpl::AlignSensor(grpc::ServerContext* context,
+                                              const cell::v1::AlignSensorRequest* request,
+                                              cell::v1::AlignSensorResponse* response) {
+  return Handle("TeachingService.AlignSensor", ctx_.gate, [&] {
+    AlignSensorRequest r;
+    r.session_id = SessionId(request->name());
+    if (!std::isfinite(request->pass_half_length_mm())) {
+      throw Error(ErrorCode::kInvalidArgument, "NOT_FINITE", "pass_half_length_mm must be finite",
+                  "pass_half_length_mm");
+    }
+    if (request->pass_half_length_mm() != 0.0) {
+      r.pass_half_length_mm = request->pass_half_length_mm();
+    }
+    r.keep_position = request->keep_position();
+    *response->mutable_operation() =
+        ctx_.results.ToProto(ctx_.cell.StartAlignSensor(r, CommandFrom(*context)));
+  });
+}
+
+grpc::Status TeachingServiceImpl::RecordPoint(grpc::ServerContext*,
+                                              const cell::v1::RecordPointRequest* request,
+                                              cell::v1::RecordPointResponse* response) {
+  return Handle("TeachingService.RecordPoint", ctx_.gate, [&] {
+    const auto [point, count] =
+        ctx_.cell.RecordPoint(FromProto(*request, SessionId(request->name())));
+    *response->mutable_point() = ToProto(point);
+    response->set_point_count(count);
+  });
+}
+
+grpc::Status TeachingServiceImpl::FinishTeachingSession(
+    grpc::ServerContext*, const cell::v1::FinishTeachingSessionRequest* request,
+    cell::v1::FinishTeachingSessionResponse* response) {
+  return Handle("TeachingService.FinishTeachingSession", ctx_.gate, [&] {
+    const FinishedSession finished = ctx_.cell.FinishTeachingSession(
+        SessionId(request->name()), request->path_id(), request->display_name());
+    *response->mutable_path() = ToProto(finished.path, &finished.poses);
   });
 }
 

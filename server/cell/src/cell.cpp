@@ -37,6 +37,7 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"verify_calibration", typeid(VerifyCalibrationResult)},
       {"teach_coarse_path", typeid(CoarseTeachResult)},
       {"teach_fine_path", typeid(FineTeachResult)},
+      {"align_sensor", typeid(AlignSensorResult)},
   };
   return kinds;
 }

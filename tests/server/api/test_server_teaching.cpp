@@ -5,6 +5,8 @@
 // Figures are printed with "[figure]".
 
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <limits>
 
 #include <gtest/gtest.h>
@@ -41,9 +43,12 @@ class TeachingTest : public MockCellApiTest {
   // the edge (planned with the mounting drawing: the scanner is not calibrated here), and
   // exposes one profile.
   Profile LookAt(std::size_t i) {
-    const Eigen::Vector3d p = feature_[i];
-    const Eigen::Vector3d n = (corner_[i] - p).normalized();  // out of the block, bisecting
-    Eigen::Vector3d x = (feature_[i + 5] - feature_[i - 5]).normalized();
+    const Eigen::Vector3d n = (corner_[i] - feature_[i]).normalized();  // out, bisecting
+    return LookAtFeature(feature_[i], n, (feature_[i + 5] - feature_[i - 5]).normalized());
+  }
+
+  // The same at a feature point `p` (base frame) with normal `n` and tangent `x`.
+  Profile LookAtFeature(const Eigen::Vector3d& p, const Eigen::Vector3d& n, Eigen::Vector3d x) {
     x = (x - x.dot(n) * n).normalized();
     Eigen::Isometry3d T_base_laser = Eigen::Isometry3d::Identity();
     T_base_laser.linear().col(0) = x;
@@ -268,6 +273,19 @@ class CoarseTeachingTest : public TeachingTest {
     v1::TeachCoarsePathResponse response;
     *status = teaching_stub_->TeachCoarsePath(&context, request, &response);
     return response.operation();
+  }
+
+  // An active laser calibration "calibrations/laser-truth" with the mock's true mounting.
+  void StoreTrueLaserCalibration() {
+    cell_->WithDatabase([&](storage::Database& db) {
+      storage::Calibration laser;
+      laser.id = "laser-truth";
+      laser.kind = storage::CalibrationKind::kLaser;
+      laser.T_wrist_x = Pose::FromIsometry(mock_->Truth().T_wrist_laser());
+      laser.T_wrist_x->orientation.normalize();
+      laser.produced_by = "test: the mock cell's true mounting";
+      storage::CalibrationRepository(db).Create(laser, storage::Activation::kActivate);
+    });
   }
 
   v1::Operation TeachFine(const v1::TeachFinePathRequest& request, grpc::Status* status) {
@@ -526,14 +544,8 @@ class FineTeachingLatencyTest : public CoarseTeachingTest {
     // test, not the calibration or the coarse teach): the true mounting, and the true feature
     // curve every 10 mm (off by the arm's error in the controller's nominal coordinates, well
     // within what the laser sees).
+    StoreTrueLaserCalibration();
     cell_->WithDatabase([&](storage::Database& db) {
-      storage::Calibration laser;
-      laser.id = "laser-truth";
-      laser.kind = storage::CalibrationKind::kLaser;
-      laser.T_wrist_x = Pose::FromIsometry(mock_->Truth().T_wrist_laser());
-      laser.T_wrist_x->orientation.normalize();
-      laser.produced_by = "test: the mock cell's true mounting";
-      storage::CalibrationRepository(db).Create(laser, storage::Activation::kActivate);
       std::vector<Pose> poses;
       for (std::size_t i = kFirst; i <= kLast; i += 100) {
         const Eigen::Vector3d tangent = (feature_[i + 5] - feature_[i - 5]).normalized();
@@ -653,6 +665,439 @@ TEST_F(FineTeachingLatencyTest, StopAndLookGivesThePathContinuousMotionGives) {
   EXPECT_LT(worst, 0.1);
   // The same stretch, to within the look spacing at each end.
   EXPECT_NEAR(looked.length_mm(), continuous.length_mm(), 2.0);
+}
+
+// Mesh parts from STL files the tests write: a prism, the cross-section `section` ((u, z), u
+// across the spine to its left, counter-clockwise, star-shaped from `fan`) swept along the plan
+// polyline `spine`, in mm, its plan bounding box centred on the origin and its bottom at z = 0
+// (the part frame). The end caps are fans from `fan`.
+void WriteSweptPrism(const std::filesystem::path& path, const std::vector<Eigen::Vector2d>& spine,
+                     const std::vector<Eigen::Vector2d>& section, const Eigen::Vector2d& fan) {
+  std::vector<std::vector<Eigen::Vector3d>> rings;
+  for (std::size_t i = 0; i < spine.size(); ++i) {
+    const Eigen::Vector2d t =
+        (spine[std::min(i + 1, spine.size() - 1)] - spine[i == 0 ? 0 : i - 1]).normalized();
+    const Eigen::Vector2d left(-t.y(), t.x());
+    std::vector<Eigen::Vector3d>& ring = rings.emplace_back();
+    for (const Eigen::Vector2d& q : section) {
+      const Eigen::Vector2d xy = spine[i] + q.x() * left;
+      ring.emplace_back(xy.x(), xy.y(), q.y());
+    }
+  }
+  Eigen::Vector2d lo(1e9, 1e9), hi(-1e9, -1e9);
+  for (const auto& ring : rings) {
+    for (const auto& v : ring) {
+      lo = lo.cwiseMin(v.head<2>());
+      hi = hi.cwiseMax(v.head<2>());
+    }
+  }
+  const Eigen::Vector3d shift(-0.5 * (lo.x() + hi.x()), -0.5 * (lo.y() + hi.y()), 0.0);
+  std::ofstream out(path);
+  out.precision(10);
+  out << "solid prism\n";
+  const auto facet = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                         const Eigen::Vector3d& c) {
+    const Eigen::Vector3d n = (b - a).cross(c - a).normalized();
+    out << "facet normal " << n.x() << ' ' << n.y() << ' ' << n.z() << "\nouter loop\n";
+    for (const Eigen::Vector3d* v : {&a, &b, &c}) {
+      const Eigen::Vector3d w = *v + shift;
+      out << "vertex " << w.x() << ' ' << w.y() << ' ' << w.z() << '\n';
+    }
+    out << "endloop\nendfacet\n";
+  };
+  const std::size_t m = section.size();
+  for (std::size_t i = 0; i + 1 < rings.size(); ++i) {
+    for (std::size_t j = 0; j < m; ++j) {
+      const std::size_t k = (j + 1) % m;
+      facet(rings[i][j], rings[i + 1][j], rings[i + 1][k]);
+      facet(rings[i][j], rings[i + 1][k], rings[i][k]);
+    }
+  }
+  for (const std::size_t i : {std::size_t{0}, rings.size() - 1}) {
+    const Eigen::Vector2d t = (spine[i == 0 ? 1 : i] - spine[i == 0 ? 0 : i - 1]).normalized();
+    const Eigen::Vector2d xy = spine[i] + fan.x() * Eigen::Vector2d(-t.y(), t.x());
+    const Eigen::Vector3d centre(xy.x(), xy.y(), fan.y());
+    for (std::size_t j = 0; j < m; ++j) {
+      const std::size_t k = (j + 1) % m;
+      if (i == 0) {
+        facet(centre, rings[i][k], rings[i][j]);
+      } else {
+        facet(centre, rings[i][j], rings[i][k]);
+      }
+    }
+  }
+  out << "endsolid prism\n";
+}
+
+// The truth polyline (base frame) among the mesh's sharp edges that passes nearest to `near`
+// (part frame).
+std::vector<Eigen::Vector3d> SharpEdgeNear(const sim::MockCell& mock, const Eigen::Vector3d& near) {
+  const auto truth = mock.Truth();
+  const Eigen::Isometry3d T_base_part = truth.T_world_base().inverse() * truth.T_world_part();
+  const std::vector<Eigen::Vector3d>* best = nullptr;
+  double best_distance = std::numeric_limits<double>::infinity();
+  for (const auto& curve : truth.feature_curves_part()) {
+    for (const Eigen::Vector3d& p : curve) {
+      if ((p - near).norm() < best_distance) {
+        best_distance = (p - near).norm();
+        best = &curve;
+      }
+    }
+  }
+  std::vector<Eigen::Vector3d> out;
+  if (best != nullptr) {
+    for (const Eigen::Vector3d& p : *best) out.push_back(T_base_part * p);
+  }
+  return out;
+}
+
+// A block with a sharp top edge along a plan curve with a 90 degree bend (80 mm straight, the
+// bend of 40 mm radius on the block's centre line, 80 mm straight), kinematic errors off: taught
+// coarse and fine as the default part is, against the mesh's own sharp edge (the truth of a mesh
+// part).
+class MeshTeachingTest : public CoarseTeachingTest {
+ protected:
+  void ConfigureMock(sim::MockCellConfig& config) override {
+    KinematicErrorsOff(config);
+    std::vector<Eigen::Vector2d> spine;
+    for (double s = 0.0; s < 80.0; s += 5.0) spine.emplace_back(s, 0.0);
+    for (double a = 0.0; a < 0.5 * M_PI - 1e-9; a += 0.5 * M_PI / 64.0) {
+      spine.emplace_back(80.0 + 40.0 * std::sin(a), 40.0 * (1.0 - std::cos(a)));
+    }
+    for (double s = 0.0; s <= 80.0 + 1e-9; s += 5.0) spine.emplace_back(120.0, 40.0 + s);
+    // 40 x 40 mm; u across to the left of the spine (the bend's inside).
+    const std::vector<Eigen::Vector2d> section{
+        {-20.0, 0.0}, {20.0, 0.0}, {20.0, 40.0}, {-20.0, 40.0}};
+    mesh_ = std::filesystem::path(::testing::TempDir()) / "bent_block.stl";
+    WriteSweptPrism(mesh_, spine, section, Eigen::Vector2d(0.0, 20.0));
+    config.scene.part_mesh = mesh_;
+    // Turned and brought nearer the robot: the laser looks at the outer edge from outside, and
+    // with the bend's outside away from the robot the wrist would be out of reach.
+    config.scene.placement.T_world_part =
+        Eigen::Translation3d(380.0, -30.0, 0.0) * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ());
+  }
+
+  std::filesystem::path mesh_;
+};
+
+TEST_F(MeshTeachingTest, ASharpEdgeOfAnStlPartIsTaughtCoarseAndFineOnItsTrueEdge) {
+  // The outer top edge (the bend's outside, u = -20, z = 40): the spine's plan box is x in
+  // [0, 140] and y in [-20, 120] before centring, so the edge's first straight is y = -70 in the
+  // part frame, x from -70 on.
+  const auto& truth = mock_->Truth();
+  const Eigen::Isometry3d T_base_part = truth.T_world_base().inverse() * truth.T_world_part();
+  feature_ = SharpEdgeNear(*mock_, Eigen::Vector3d(-40.0, -70.0, 40.0));
+  ASSERT_GT(feature_.size(), 1000U) << "the outer top edge is a truth polyline";
+  // Travel along +x of the part at the start: order the polyline that way.
+  if ((T_base_part.inverse() * feature_.front()).x() >
+      (T_base_part.inverse() * feature_.back()).x()) {
+    std::reverse(feature_.begin(), feature_.end());
+  }
+  const std::size_t start = 60;
+  // The corner's bisector: up and outwards (-u, here the part's -y at the start).
+  const Eigen::Vector3d n = (T_base_part.linear() * Eigen::Vector3d(0.0, -1.0, 1.0)).normalized();
+  LookAtFeature(feature_[start], n, (feature_[start + 5] - feature_[start - 5]).normalized());
+  v1::CreateEdgeModelRequest create;
+  create.set_edge_model_id("corner");
+  create.set_type(v1::EDGE_TYPE_CORNER);
+  create.set_region_y_min_mm(-12.0);
+  create.set_region_y_max_mm(12.0);
+  {
+    grpc::ClientContext context;
+    v1::CreateEdgeModelResponse created;
+    const grpc::Status s = teaching_stub_->CreateEdgeModel(&context, create, &created);
+    ASSERT_TRUE(s.ok()) << s.error_message();
+  }
+  const auto calibrating = cell_->StartCalibrateLaser({}, Command());
+  const auto calibrated = cell_->operations().WaitDone(
+      calibrating.id, std::chrono::steady_clock::now() + std::chrono::minutes(15));
+  ASSERT_FALSE(calibrated.error.has_value()) << calibrated.error->message;
+  LookAtFeature(feature_[start], n, (feature_[start + 5] - feature_[start - 5]).normalized());
+
+  grpc::Status status;
+  v1::TeachCoarsePathRequest request;
+  request.set_edge_model("edgeModels/corner");
+  request.set_path_id("mesh-coarse");
+  const v1::Operation started = TeachCoarse(request, &status);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const v1::Operation op = WaitDone(started.name());
+  ASSERT_TRUE(op.has_response()) << op.error().message();
+  v1::TeachCoarsePathResult coarse;
+  ASSERT_TRUE(op.response().UnpackTo(&coarse));
+  double worst = 0.0;
+  double sum = 0.0;
+  for (const auto& p : coarse.points()) {
+    const double d = DistanceToFeature(
+        Eigen::Vector3d(p.position_mm().x_mm(), p.position_mm().y_mm(), p.position_mm().z_mm()));
+    worst = std::max(worst, d);
+    sum += d * d;
+  }
+  const double rms = std::sqrt(sum / std::max(1, coarse.points_size()));
+
+  v1::TeachFinePathRequest fine_request;
+  fine_request.set_coarse_path("paths/mesh-coarse");
+  fine_request.set_path_id("mesh-fine");
+  const v1::TeachFinePathResult fine = TeachFineToEnd(fine_request);
+  double fine_worst = 0.0;
+  double fine_sum = 0.0;
+  const std::vector<Eigen::Vector3d> positions = PathPositions("paths/mesh-fine");
+  for (const Eigen::Vector3d& q : positions) {
+    const double d = DistanceToFeature(q);
+    fine_worst = std::max(fine_worst, d);
+    fine_sum += d * d;
+  }
+  const double fine_rms = std::sqrt(fine_sum / std::max<std::size_t>(1, positions.size()));
+  std::printf(
+      "[figure] STL part, sharp edge: coarse %d points over %.1f mm (stopped: %s: %s), %.4f mm "
+      "RMS, "
+      "%.4f mm max from the mesh's edge; fine %zu poses over %.1f mm, %.4f mm RMS, %.4f mm max; "
+      "cell time %.1f s + %.1f s\n",
+      coarse.points_size(), coarse.length_mm(), coarse.stop_reason().c_str(),
+      coarse.stop_detail().c_str(), rms, worst, positions.size(), fine.length_mm(), fine_rms,
+      fine_worst, Seconds(coarse.cell_time()), Seconds(fine.cell_time()));
+  // The whole outer edge (80 mm, the bend at 60 mm radius: 94.2 mm, 80 mm) from 6 mm on, to its
+  // end.
+  EXPECT_GT(coarse.length_mm(), 254.2 - 6.0 - 11.0);
+  EXPECT_EQ(coarse.stop_reason(), "feature lost");
+  EXPECT_LT(worst, 0.1);
+  EXPECT_LT(fine_rms, 0.03);
+  EXPECT_LT(fine_worst, 0.1);
+}
+
+// An ambiguous scene: a stair of two identical 90 degree convex corners 12 mm apart across and
+// 10 mm apart in height, both in the laser's view (kinematic errors off; the laser calibration is
+// the true mounting). The upper corner at (y, z) = (-6, 40) of the part frame, the lower at
+// (6, 30), both along x from -75 to 75.
+class AmbiguousSceneTest : public CoarseTeachingTest {
+ protected:
+  void ConfigureMock(sim::MockCellConfig& config) override {
+    KinematicErrorsOff(config);
+    const std::vector<Eigen::Vector2d> spine{{0.0, 0.0}, {75.0, 0.0}, {150.0, 0.0}};
+    const std::vector<Eigen::Vector2d> section{{-30.0, 0.0}, {30.0, 0.0},  {30.0, 20.0},
+                                               {6.0, 20.0},  {6.0, 30.0},  {-6.0, 30.0},
+                                               {-6.0, 40.0}, {-30.0, 40.0}};
+    mesh_ = std::filesystem::path(::testing::TempDir()) / "stair.stl";
+    WriteSweptPrism(mesh_, spine, section, Eigen::Vector2d(-10.0, 15.0));
+    config.scene.part_mesh = mesh_;
+  }
+
+  void SetUp() override {
+    CoarseTeachingTest::SetUp();
+    const auto& truth = mock_->Truth();
+    T_base_part_ = truth.T_world_base().inverse() * truth.T_world_part();
+    n_ = (T_base_part_.linear() * Eigen::Vector3d(0.0, 1.0, 1.0)).normalized();
+    x_ = T_base_part_.linear() * Eigen::Vector3d::UnitX();
+  }
+
+  Eigen::Vector3d Upper(double x) const { return T_base_part_ * Eigen::Vector3d(x, -6.0, 40.0); }
+  Eigen::Vector3d Lower(double x) const { return T_base_part_ * Eigen::Vector3d(x, 6.0, 30.0); }
+  // Distance from a base point to the corner line through `on` along x_.
+  double ToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& on) const {
+    const Eigen::Vector3d r = q - on;
+    return (r - r.dot(x_) * x_).norm();
+  }
+
+  // The corner model, learned at the upper corner from the region holding it alone.
+  void LearnCorner() {
+    LookAtFeature(Upper(-50.0), n_, x_);
+    v1::CreateEdgeModelRequest create;
+    create.set_edge_model_id("corner");
+    create.set_type(v1::EDGE_TYPE_CORNER);
+    create.set_region_y_min_mm(-6.0);
+    create.set_region_y_max_mm(12.0);
+    grpc::ClientContext context;
+    v1::CreateEdgeModelResponse created;
+    const grpc::Status s = teaching_stub_->CreateEdgeModel(&context, create, &created);
+    ASSERT_TRUE(s.ok()) << s.error_message();
+  }
+
+  template <typename Request, typename Response, typename Call>
+  grpc::Status Session(Call call, const Request& request, Response* response) {
+    grpc::ClientContext context;
+    Lease(context);
+    return (teaching_stub_.get()->*call)(&context, request, response);
+  }
+
+  std::filesystem::path mesh_;
+  Eigen::Isometry3d T_base_part_ = Eigen::Isometry3d::Identity();
+  Eigen::Vector3d n_ = Eigen::Vector3d::UnitZ();
+  Eigen::Vector3d x_ = Eigen::Vector3d::UnitX();
+};
+
+TEST_F(AmbiguousSceneTest, AManualSessionReturnsTheCandidatesAndTheOneChosenIsTaught) {
+  LearnCorner();
+  StoreTrueLaserCalibration();
+  v1::CreateTeachingSessionRequest create;
+  create.set_teaching_session_id("stair");
+  create.set_edge_model("edgeModels/corner");
+  v1::CreateTeachingSessionResponse created;
+  ASSERT_TRUE(Session(&v1::TeachingService::Stub::CreateTeachingSession, create, &created).ok());
+  EXPECT_EQ(created.teaching_session().name(), "teachingSessions/stair");
+  EXPECT_EQ(created.teaching_session().laser_calibration(), "calibrations/laser-truth");
+
+  v1::RecordPointRequest record;
+  record.set_name("teachingSessions/stair");
+  v1::RecordPointResponse recorded;
+  // Nothing looked at yet.
+  grpc::Status status = Session(&v1::TeachingService::Stub::RecordPoint, record, &recorded);
+  EXPECT_EQ(ReasonAndField(status).first, "NO_LOOK");
+
+  int ambiguous_looks = 0;
+  for (const double x : {-40.0, -30.0, -20.0, -10.0}) {
+    LookAtFeature(Upper(x), n_, x_);
+    v1::LocateInSessionRequest locate;
+    locate.set_name("teachingSessions/stair");
+    v1::LocateInSessionResponse looked;
+    status = Session(&v1::TeachingService::Stub::LocateInSession, locate, &looked);
+    ASSERT_TRUE(status.ok()) << status.error_message();
+    ASSERT_EQ(looked.look().status(), v1::EDGE_LOCATE_STATUS_AMBIGUOUS) << looked.look().message();
+    ASSERT_GE(looked.look().candidates_size(), 2);
+    EXPECT_EQ(looked.look().chosen_candidate(), -1);
+    ++ambiguous_looks;
+    // Not recorded until the operator chooses.
+    status = Session(&v1::TeachingService::Stub::RecordPoint, record, &recorded);
+    EXPECT_EQ(ReasonAndField(status).first, "CANDIDATE_NOT_CHOSEN") << status.error_message();
+    // The operator chooses the lower corner (not the best-scored by rule: the one they want).
+    int lower = -1;
+    for (int i = 0; i < looked.look().candidates_size(); ++i) {
+      const auto& p = looked.look().candidates(i).position_mm();
+      if (ToLine(Eigen::Vector3d(p.x_mm(), p.y_mm(), p.z_mm()), Lower(0.0)) < 1.0) lower = i;
+    }
+    ASSERT_GE(lower, 0) << "a candidate on the lower corner";
+    v1::ChooseCandidateRequest choose;
+    choose.set_name("teachingSessions/stair");
+    choose.set_candidate_index(lower);
+    v1::ChooseCandidateResponse chosen;
+    ASSERT_TRUE(Session(&v1::TeachingService::Stub::ChooseCandidate, choose, &chosen).ok());
+    EXPECT_EQ(chosen.look().chosen_candidate(), lower);
+    status = Session(&v1::TeachingService::Stub::RecordPoint, record, &recorded);
+    ASSERT_TRUE(status.ok()) << status.error_message();
+    // The same look is not recorded twice.
+    status = Session(&v1::TeachingService::Stub::RecordPoint, record, &recorded);
+    EXPECT_EQ(ReasonAndField(status).first, "ALREADY_RECORDED");
+  }
+  v1::ChooseCandidateRequest out_of_range;
+  out_of_range.set_name("teachingSessions/stair");
+  out_of_range.set_candidate_index(9);
+  v1::ChooseCandidateResponse unused;
+  status = Session(&v1::TeachingService::Stub::ChooseCandidate, out_of_range, &unused);
+  EXPECT_EQ(ReasonAndField(status),
+            (std::pair<std::string, std::string>("INVALID_ARGUMENT", "candidate_index")));
+
+  v1::FinishTeachingSessionRequest finish;
+  finish.set_name("teachingSessions/stair");
+  finish.set_path_id("stair-manual");
+  v1::FinishTeachingSessionResponse finished;
+  status = Session(&v1::TeachingService::Stub::FinishTeachingSession, finish, &finished);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  ASSERT_EQ(finished.path().feature_poses_size(), 4);
+  EXPECT_EQ(finished.path().kind(), v1::PATH_KIND_COARSE);
+  EXPECT_EQ(finished.path().produced_by(), "teachingSessions/stair");
+  double worst = 0.0;
+  for (const auto& pose : finished.path().feature_poses()) {
+    const Pose p = FromProto(pose, "pose");
+    worst = std::max(worst, ToLine(p.position_mm, Lower(0.0)));
+    // x along the corner, z into the surface (minus the bisector).
+    const Eigen::Matrix3d R = p.orientation.toRotationMatrix();
+    EXPECT_GT(std::abs(R.col(0).dot(x_)), std::cos(DegToRad(1.0)));
+    EXPECT_GT(-R.col(2).dot(n_), std::cos(DegToRad(2.0)));
+  }
+  std::printf(
+      "[figure] ambiguous stair, manual session: %d looks ambiguous (2 candidates), the "
+      "chosen lower corner recorded 4 times, %.4f mm at most from it\n",
+      ambiguous_looks, worst);
+  EXPECT_LT(worst, 0.1);
+  // The session ended with it.
+  v1::GetTeachingSessionRequest get;
+  get.set_name("teachingSessions/stair");
+  v1::GetTeachingSessionResponse got;
+  status = Session(&v1::TeachingService::Stub::GetTeachingSession, get, &got);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::NOT_FOUND);
+}
+
+TEST_F(AmbiguousSceneTest, AlignSensorTurnsTheLaserPlanePerpendicularToTheEdge) {
+  LearnCorner();
+  StoreTrueLaserCalibration();
+  v1::CreateTeachingSessionRequest create;
+  create.set_teaching_session_id("align");
+  create.set_edge_model("edgeModels/corner");
+  v1::CreateTeachingSessionResponse created;
+  ASSERT_TRUE(Session(&v1::TeachingService::Stub::CreateTeachingSession, create, &created).ok());
+  // The laser looks at the upper corner with its x 6 degrees off the edge, about the normal.
+  const Eigen::Vector3d skewed = Eigen::AngleAxisd(DegToRad(6.0), n_) * x_;
+  LookAtFeature(Upper(-20.0), n_, skewed);
+  const Eigen::Vector3d true_x0 =
+      (mock_->robot().Truth().T_base_wrist().ToIsometry() * mock_->Truth().T_wrist_laser())
+          .linear()
+          .col(0);
+  const double true_skew_deg = RadToDeg(std::acos(std::clamp(true_x0.dot(x_), -1.0, 1.0)));
+  v1::AlignSensorRequest align;
+  align.set_name("teachingSessions/align");
+  v1::AlignSensorResponse started;
+  grpc::Status status = Session(&v1::TeachingService::Stub::AlignSensor, align, &started);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const v1::Operation op = WaitDone(started.operation().name());
+  ASSERT_TRUE(op.has_response()) << op.error().message();
+  v1::AlignSensorResult result;
+  ASSERT_TRUE(op.response().UnpackTo(&result));
+  const Eigen::Vector3d tangent(result.tangent_x(), result.tangent_y(), result.tangent_z());
+  const double tangent_error_deg =
+      RadToDeg(std::acos(std::clamp(std::abs(tangent.dot(x_)), -1.0, 1.0)));
+  const Eigen::Vector3d laser_x(result.look().laser_x_x(), result.look().laser_x_y(),
+                                result.look().laser_x_z());
+  const double laser_error_deg =
+      RadToDeg(std::acos(std::clamp(std::abs(laser_x.dot(x_)), -1.0, 1.0)));
+  std::printf(
+      "[figure] align sensor from 6 deg off: turned %.2f deg about y and %.2f about z; "
+      "tangent %.3f deg from the edge (line RMS %.4f mm over %d looks); the laser's x "
+      "%.3f deg from it afterwards\n",
+      result.rotation_y_deg(), result.rotation_z_deg(), tangent_error_deg, result.line_rms_mm(),
+      result.points_used(), laser_error_deg);
+  EXPECT_EQ(result.points_used(), 5);
+  EXPECT_LT(tangent_error_deg, 0.2);
+  EXPECT_LT(laser_error_deg, 0.2);
+  // Turned by what the physical laser was off (the mounting drawing it was put there with is
+  // about a degree off the true mounting).
+  EXPECT_NEAR(std::hypot(result.rotation_y_deg(), result.rotation_z_deg()), true_skew_deg, 0.2);
+  // It looked afterwards: the upper corner (the model's place) is among the candidates.
+  bool upper = false;
+  for (const auto& c : result.look().candidates()) {
+    const Eigen::Vector3d p(c.position_mm().x_mm(), c.position_mm().y_mm(), c.position_mm().z_mm());
+    upper = upper || ToLine(p, Upper(0.0)) < 0.1;
+  }
+  EXPECT_TRUE(upper);
+}
+
+TEST_F(AmbiguousSceneTest, AutomaticCoarseTeachingTakesTheCandidateNearestThePrediction) {
+  LearnCorner();
+  StoreTrueLaserCalibration();
+  LookAtFeature(Upper(-60.0), n_, x_);
+  grpc::Status status;
+  v1::TeachCoarsePathRequest request;
+  request.set_edge_model("edgeModels/corner");
+  request.set_path_id("stair-auto");
+  request.set_max_length_mm(80.0);
+  const v1::Operation started = TeachCoarse(request, &status);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const v1::Operation op = WaitDone(started.name());
+  ASSERT_TRUE(op.has_response()) << op.error().message();
+  v1::TeachCoarsePathResult result;
+  ASSERT_TRUE(op.response().UnpackTo(&result));
+  double worst = 0.0;
+  int ambiguous = 0;
+  for (const auto& p : result.points()) {
+    worst = std::max(worst, ToLine(Eigen::Vector3d(p.position_mm().x_mm(), p.position_mm().y_mm(),
+                                                   p.position_mm().z_mm()),
+                                   Upper(0.0)));
+    ambiguous += p.candidates() > 1 ? 1 : 0;
+  }
+  std::printf(
+      "[figure] ambiguous stair, automatic: %d points over %.1f mm, %d with 2 candidates, "
+      "%.4f mm at most from the upper corner\n",
+      result.points_size(), result.length_mm(), ambiguous, worst);
+  EXPECT_EQ(ambiguous, result.points_size());
+  EXPECT_GE(result.points_size(), 8);
+  EXPECT_LT(worst, 0.1);
 }
 
 }  // namespace

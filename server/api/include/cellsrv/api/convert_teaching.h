@@ -2,7 +2,10 @@
 
 // to_proto / from_proto of teaching's vocabulary (teaching_service.proto).
 
+#include <string>
+#include <vector>
 #include "cell/v1/teaching_service.pb.h"
+
 #include "cellsrv/cell/teaching.h"
 
 namespace cellsrv::api {
@@ -23,5 +26,13 @@ cell::v1::Path ToProto(const storage::Path& path, const std::vector<Pose>* poses
 cell::v1::TeachCoarsePathResult ToProto(const CoarseTeachResult& result);
 FineTeachRequest FromProto(const cell::v1::TeachFinePathRequest& request);
 cell::v1::TeachFinePathResult ToProto(const FineTeachResult& result);
+cell::v1::EdgeLocateStatus ToProto(teaching::EdgeStatus status);
+cell::v1::EdgeCandidate ToProto(const teaching::EdgeCandidate& candidate);
+cell::v1::SessionLook ToProto(const SessionLook& look);
+cell::v1::RecordedPoint ToProto(const RecordedPoint& point);
+cell::v1::TeachingSession ToProto(const TeachingSession& session);
+cell::v1::AlignSensorResult ToProto(const AlignSensorResult& result);
+/// kInvalidArgument naming `orientation` for a value the proto does not define.
+RecordPointRequest FromProto(const cell::v1::RecordPointRequest& request, std::string session_id);
 
 }  // namespace cellsrv::api

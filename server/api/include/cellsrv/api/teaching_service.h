@@ -32,6 +32,30 @@ class TeachingServiceImpl final : public cell::v1::TeachingService::Service {
   grpc::Status TeachCoarsePath(grpc::ServerContext* context,
                                const cell::v1::TeachCoarsePathRequest* request,
                                cell::v1::TeachCoarsePathResponse* response) override;
+  grpc::Status CreateTeachingSession(grpc::ServerContext* context,
+                                     const cell::v1::CreateTeachingSessionRequest* request,
+                                     cell::v1::CreateTeachingSessionResponse* response) override;
+  grpc::Status GetTeachingSession(grpc::ServerContext* context,
+                                  const cell::v1::GetTeachingSessionRequest* request,
+                                  cell::v1::GetTeachingSessionResponse* response) override;
+  grpc::Status DeleteTeachingSession(grpc::ServerContext* context,
+                                     const cell::v1::DeleteTeachingSessionRequest* request,
+                                     cell::v1::DeleteTeachingSessionResponse* response) override;
+  grpc::Status LocateInSession(grpc::ServerContext* context,
+                               const cell::v1::LocateInSessionRequest* request,
+                               cell::v1::LocateInSessionResponse* response) override;
+  grpc::Status ChooseCandidate(grpc::ServerContext* context,
+                               const cell::v1::ChooseCandidateRequest* request,
+                               cell::v1::ChooseCandidateResponse* response) override;
+  grpc::Status AlignSensor(grpc::ServerContext* context,
+                           const cell::v1::AlignSensorRequest* request,
+                           cell::v1::AlignSensorResponse* response) override;
+  grpc::Status RecordPoint(grpc::ServerContext* context,
+                           const cell::v1::RecordPointRequest* request,
+                           cell::v1::RecordPointResponse* response) override;
+  grpc::Status FinishTeachingSession(grpc::ServerContext* context,
+                                     const cell::v1::FinishTeachingSessionRequest* request,
+                                     cell::v1::FinishTeachingSessionResponse* response) override;
   grpc::Status TeachFinePath(grpc::ServerContext* context,
                              const cell::v1::TeachFinePathRequest* request,
                              cell::v1::TeachFinePathResponse* response) override;

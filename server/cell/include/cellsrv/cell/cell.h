@@ -19,6 +19,7 @@
 #include <optional>
 #include <string>
 #include <typeindex>
+#include <utility>
 #include <variant>
 #include <vector>
 
@@ -273,6 +274,32 @@ class Cell {
   /// active laser calibration); result CoarseTeachResult, a coarse path stored.
   OperationSnapshot StartTeachCoarsePath(const CoarseTeachRequest& request,
                                          const CommandContext& command);
+  /// Manual teaching sessions (server/cell/src/teaching_manual.cpp). Create needs an active
+  /// laser calibration and the edge model (kNotFound); at most kMaxTeachingSessions at once
+  /// (kResourceExhausted TOO_MANY_SESSIONS). Get, Delete and the others: kNotFound
+  /// SESSION_NOT_FOUND for an unknown id.
+  static constexpr std::size_t kMaxTeachingSessions = 16;
+  TeachingSession CreateTeachingSession(const std::string& session_id,
+                                        const std::string& edge_model_id);
+  TeachingSession GetTeachingSession(const std::string& session_id);
+  void DeleteTeachingSession(const std::string& session_id);
+  /// A snapshot now with its latched pose, located: the session's last look. Needs the lease
+  /// and a free scanner (TriggerProfile's checks).
+  SessionLook LocateInSession(const std::string& session_id, const CommandContext& command);
+  /// Chooses a candidate of the last look (kInvalidArgument for an index out of range,
+  /// kFailedPrecondition NO_LOOK without a look).
+  SessionLook ChooseCandidate(const std::string& session_id, int candidate_index);
+  /// Starts the sensor's alignment (holds the robot and the scanner); result AlignSensorResult.
+  OperationSnapshot StartAlignSensor(const AlignSensorRequest& request,
+                                     const CommandContext& command);
+  /// Records the last look's chosen candidate (kFailedPrecondition NO_LOOK, FEATURE_NOT_FOUND,
+  /// CANDIDATE_NOT_CHOSEN, ALREADY_RECORDED); returns it and the count.
+  std::pair<RecordedPoint, int> RecordPoint(const RecordPointRequest& request);
+  /// Stores the points as a coarse path and ends the session (kFailedPrecondition
+  /// TOO_FEW_POINTS under two; a failed store keeps the session).
+  FinishedSession FinishTeachingSession(const std::string& session_id, const std::string& path_id,
+                                        const std::string& display_name);
+
   /// Validates and starts fine teaching along a stored coarse path (holds the robot and the
   /// scanner; needs an active laser calibration); result FineTeachResult, a fine path stored. A
   /// scanner that fails on the way ends it kUnavailable SCANNER_FAULT; nothing is stored then.
@@ -322,6 +349,12 @@ class Cell {
   std::string NewPathId(const std::string& prefix, const std::string& requested);
   // The active laser calibration (kFailedPrecondition NO_LASER_CALIBRATION without one).
   storage::Calibration ActiveLaserCalibration();
+  // A sample located with `model`, its candidates taken into the base frame through its latched
+  // pose and `T_wrist_laser`; the best is chosen when the model found the feature outright.
+  static SessionLook MakeLook(const ScanSample& sample, const teaching::EdgeModel& model,
+                              const Eigen::Isometry3d& T_wrist_laser);
+  // The session (kNotFound SESSION_NOT_FOUND); requires sessions_mutex_.
+  TeachingSession& SessionLocked(const std::string& session_id);
   // One profile snapshot with its latched pose, inside an operation holding the scanner
   // (kDeadlineExceeded POSE_TIMEOUT when the pose does not come).
   ScanSample SnapshotWithPose(OperationContext& context);
@@ -351,6 +384,8 @@ class Cell {
   OperationManager operations_;
   ControlLease lease_;
   std::unique_ptr<PairedScans> paired_scans_;
+  std::mutex sessions_mutex_;  // guards sessions_
+  std::map<std::string, TeachingSession> sessions_;
 };
 
 }  // namespace cellsrv

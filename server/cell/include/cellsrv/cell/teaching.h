@@ -4,6 +4,7 @@
 // a laser profile and kept in storage (docs/teaching.md). The algorithms are server/teaching's;
 // the Cell picks the profile (given, or the scanner's latest), stores and loads.
 
+#include <chrono>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -129,6 +130,82 @@ struct FineTeachResult {
   CellDuration max_pose_delay{0};
   double cell_time_s = 0.0;       ///< The whole teach, approach included.
   double measuring_time_s = 0.0;  ///< The measuring motion alone.
+};
+
+/// Manual teaching (docs/teaching.md "Manual teaching"): a session keeps the operator's looks
+/// at the feature and the points recorded from them, in the server's memory, until it is
+/// finished into a coarse path or deleted.
+struct SessionCandidate {
+  teaching::EdgeCandidate candidate;                      ///< In the laser plane.
+  Eigen::Vector3d position_mm = Eigen::Vector3d::Zero();  ///< Base frame.
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();      ///< Base frame, out of the surface.
+};
+
+struct SessionLook {
+  std::uint64_t profile_sequence = 0;
+  teaching::EdgeStatus status = teaching::EdgeStatus::kNotFound;
+  std::string message;
+  std::vector<SessionCandidate> candidates;  ///< Best first.
+  /// The candidate a record takes; -1 while an ambiguous look waits for a choice, or when
+  /// nothing was found.
+  int chosen = -1;
+  Pose T_base_tool;  ///< Latched with the profile (nominal).
+  Eigen::Isometry3d T_base_laser = Eigen::Isometry3d::Identity();
+};
+
+enum class RecordOrientation {
+  kFeature,  ///< x along the path's tangent (from the recorded points), z into the surface.
+  kTool,     ///< The tool's orientation at the look.
+};
+
+struct RecordedPoint {
+  Eigen::Vector3d position_mm = Eigen::Vector3d::Zero();
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();
+  std::uint64_t profile_sequence = 0;
+  double score = 0.0;
+  RecordOrientation orientation = RecordOrientation::kFeature;
+  /// Relative to that orientation, about its x, then y, then z [rad].
+  Eigen::Vector3d rotation_rad = Eigen::Vector3d::Zero();
+  Eigen::Quaterniond tool_orientation = Eigen::Quaterniond::Identity();
+};
+
+struct TeachingSession {
+  std::string id;
+  std::string edge_model_id;
+  std::string laser_calibration_id;
+  std::vector<RecordedPoint> points;
+  std::optional<SessionLook> last_look;
+  std::chrono::system_clock::time_point create_time;
+};
+
+struct AlignSensorRequest {
+  std::string session_id;
+  double pass_half_length_mm = 4.0;  ///< [1, 20].
+  /// true: only turn (the feature keeps its place in the laser plane); false: also move it to
+  /// the edge model's sample place.
+  bool keep_position = false;
+};
+
+struct AlignSensorResult {
+  Eigen::Vector3d tangent = Eigen::Vector3d::UnitX();  ///< Base frame, towards the laser's +x.
+  int points_used = 0;
+  double line_rms_mm = 0.0;
+  /// The turn, as a rotation vector's components about the laser's y and z [rad].
+  double rotation_y_rad = 0.0;
+  double rotation_z_rad = 0.0;
+  Pose T_base_tool;  ///< Where it ended.
+  SessionLook look;  ///< The look there.
+};
+
+struct RecordPointRequest {
+  std::string session_id;
+  RecordOrientation orientation = RecordOrientation::kFeature;
+  Eigen::Vector3d rotation_rad = Eigen::Vector3d::Zero();  ///< Each within +-pi.
+};
+
+struct FinishedSession {
+  storage::Path path;
+  std::vector<Pose> poses;
 };
 
 }  // namespace cellsrv
