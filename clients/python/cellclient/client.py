@@ -141,6 +141,11 @@ def edge_model_name(name_or_id: str) -> str:
     return name_or_id if "/" in name_or_id else f"edgeModels/{name_or_id}"
 
 
+def session_name(name_or_id: str) -> str:
+    """``"teachingSessions/{id}"`` for an id; a full name as it is."""
+    return name_or_id if "/" in name_or_id else f"teachingSessions/{name_or_id}"
+
+
 def path_name(name_or_id: str) -> str:
     """``"paths/{id}"`` from a resource name (returned as is) or a bare id."""
     return name_or_id if "/" in name_or_id else f"paths/{name_or_id}"
@@ -1057,6 +1062,7 @@ class CellClient:
         spacing_mm: float = 0.0,
         smoothing_mm: float = 0.0,
         look_spacing_mm: float = 0.0,
+        direction: Union[int, str, None] = None,
         detach: bool = False,
         progress: Optional[ProgressCallback] = None,
         timeout_s: Optional[float] = None,
@@ -1069,8 +1075,9 @@ class CellClient:
         free-running, paired scans) or ``"STOP_AND_LOOK"`` (also ``"stop-and-look"``);
         continuous: ``speed_mm_per_s`` (0, 100] (10), ``rate_hz`` (500); ``spacing_mm`` of the
         fine poses (0.01, 50] (0.5), ``smoothing_mm`` (spacing, 50]; stop and look:
-        ``look_spacing_mm`` [0.1, 10] (0.5). ``detach``, ``progress`` and ``timeout_s`` as in
-        :meth:`teach_coarse_path`.
+        ``look_spacing_mm`` [0.1, 10] (0.5); ``direction`` of the laser's x along the path,
+        ``"PLUS_X"`` (default) or ``"MINUS_X"``: as the coarse path was taught. ``detach``,
+        ``progress`` and ``timeout_s`` as in :meth:`teach_coarse_path`.
 
         Returns the result: the stored ``path`` (without poses), the profiles' counts (paired,
         unpaired, dropped, located, outliers), the residuals, the largest gap, ``length_mm``,
@@ -1085,10 +1092,102 @@ class CellClient:
             mode=_enum(teaching_service_pb2.FineTeachMode, "FINE_TEACH_MODE_",
                        _words(mode, {}) or 0),
             speed_mm_per_s=speed_mm_per_s, rate_hz=rate_hz, spacing_mm=spacing_mm,
-            smoothing_mm=smoothing_mm, look_spacing_mm=look_spacing_mm)
+            smoothing_mm=smoothing_mm, look_spacing_mm=look_spacing_mm,
+            direction=_enum(teaching_service_pb2.TravelDirection, "TRAVEL_DIRECTION_",
+                            _words(direction, {"+x": "PLUS_X", "-x": "MINUS_X"}) or 0))
         operation = self._start_teaching(self._teaching.TeachFinePath, request, detach)
         return self.await_operation(
             operation, teaching_service_pb2.TeachFinePathResult, progress, timeout_s)
+
+    # -- manual teaching ---------------------------------------------------------------------
+
+    @_translate_errors
+    def create_teaching_session(
+        self, edge_model: str, session_id: str = ""
+    ) -> "teaching_service_pb2.TeachingSession":
+        """Starts a manual teaching session (``teachingSessions/{id}``, in the server's memory)
+        with the edge model ``edge_model``; needs an active laser calibration."""
+        request = teaching_service_pb2.CreateTeachingSessionRequest(
+            teaching_session_id=session_id, edge_model=edge_model_name(edge_model))
+        return self._teaching.CreateTeachingSession(
+            request, timeout=self.timeout_s).teaching_session
+
+    @_translate_errors
+    def get_teaching_session(self, name: str) -> "teaching_service_pb2.TeachingSession":
+        """The session ``name`` with its recorded points and its last look."""
+        request = teaching_service_pb2.GetTeachingSessionRequest(name=session_name(name))
+        return self._teaching.GetTeachingSession(request, timeout=self.timeout_s).teaching_session
+
+    @_translate_errors
+    def delete_teaching_session(self, name: str) -> None:
+        """Abandons the session ``name``; nothing is stored."""
+        request = teaching_service_pb2.DeleteTeachingSessionRequest(name=session_name(name))
+        self._teaching.DeleteTeachingSession(request, timeout=self.timeout_s)
+
+    @_translate_errors
+    def locate_in_session(self, name: str) -> "teaching_service_pb2.SessionLook":
+        """Takes a profile now with its latched pose and locates the feature: the session's
+        look (``status``, every candidate in the laser plane and the base frame,
+        ``chosen_candidate``, -1 while an ambiguous look waits for :meth:`choose_candidate`).
+        Needs the lease."""
+        request = teaching_service_pb2.LocateInSessionRequest(name=session_name(name))
+        return self._teaching.LocateInSession(
+            request, timeout=self.timeout_s, metadata=self._command_metadata()).look
+
+    @_translate_errors
+    def choose_candidate(self, name: str, candidate_index: int) -> "teaching_service_pb2.SessionLook":
+        """Chooses candidate ``candidate_index`` of the session's last look."""
+        request = teaching_service_pb2.ChooseCandidateRequest(
+            name=session_name(name), candidate_index=candidate_index)
+        return self._teaching.ChooseCandidate(request, timeout=self.timeout_s).look
+
+    def align_sensor(
+        self,
+        name: str,
+        *,
+        pass_half_length_mm: float = 0.0,
+        keep_position: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "teaching_service_pb2.AlignSensorResult":
+        """Aligns the sensor so that the laser plane is perpendicular to the path (a short
+        pass along the laser's x, ``pass_half_length_mm`` each way, 0 meaning 4) and waits; the
+        laser turns about its y and z and, unless ``keep_position``, moves the feature to the
+        edge model's sample place. Needs the lease. The result's ``look`` is the session's."""
+        request = teaching_service_pb2.AlignSensorRequest(
+            name=session_name(name), pass_half_length_mm=pass_half_length_mm,
+            keep_position=keep_position)
+        operation = self._start_teaching(self._teaching.AlignSensor, request, False)
+        return self.await_operation(
+            operation, teaching_service_pb2.AlignSensorResult, progress, timeout_s)
+
+    @_translate_errors
+    def record_point(
+        self,
+        name: str,
+        orientation: Union[int, str, None] = None,
+        rotation_deg: Sequence[float] = (0.0, 0.0, 0.0),
+    ) -> "teaching_service_pb2.RecordPointResponse":
+        """Records the last look's feature point (its chosen candidate), keeping the
+        ``orientation`` ``"FEATURE"`` (default) or ``"TOOL"``, turned by ``rotation_deg`` about
+        its x, then y, then z."""
+        rx, ry, rz = rotation_deg
+        request = teaching_service_pb2.RecordPointRequest(
+            name=session_name(name),
+            orientation=_enum(teaching_service_pb2.RecordOrientation, "RECORD_ORIENTATION_",
+                              orientation or 0),
+            rotation_x_deg=rx, rotation_y_deg=ry, rotation_z_deg=rz)
+        return self._teaching.RecordPoint(request, timeout=self.timeout_s)
+
+    @_translate_errors
+    def finish_teaching_session(
+        self, name: str, path_id: str = "", display_name: str = ""
+    ) -> "teaching_service_pb2.Path":
+        """Stores the session's points as a coarse path (returned with its poses) and ends
+        the session."""
+        request = teaching_service_pb2.FinishTeachingSessionRequest(
+            name=session_name(name), path_id=path_id, display_name=display_name)
+        return self._teaching.FinishTeachingSession(request, timeout=self.timeout_s).path
 
     @_translate_errors
     def get_path(self, name: str) -> "teaching_service_pb2.Path":

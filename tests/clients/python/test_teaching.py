@@ -618,12 +618,7 @@ def test_export_path_in_all_three_formats(coarse: Taught, cell: CellClient,
 
 def test_teach_fine_path_along_the_coarse_one(coarse: Taught, cell: CellClient) -> None:
     with cell.lease("test-teaching-fine"):
-        try:
-            result = cell.teach_fine_path(coarse.name, path_id="fine-short", speed_mm_per_s=20.0)
-        except CellError as error:
-            if error.code == grpc.StatusCode.UNIMPLEMENTED:
-                pytest.skip(f"the server has no TeachFinePath yet: {error}")
-            raise
+        result = cell.teach_fine_path(coarse.name, path_id="fine-short", speed_mm_per_s=20.0)
     print(f"[figure] fine teach: {result.path.pose_count} poses over {result.length_mm:.1f} mm, "
           f"{result.located_count} of {result.profile_count} profiles located, "
           f"{result.rms_residual_mm:.4f} mm RMS")
@@ -634,6 +629,55 @@ def test_teach_fine_path_along_the_coarse_one(coarse: Taught, cell: CellClient) 
     assert 0 < result.located_count <= result.paired_count
     assert result.path.pose_count == len(cell.get_path("fine-short").feature_poses) > 0
     assert [p.name for p in cell.list_paths(kind="FINE")] == ["paths/fine-short"]
+
+
+def test_a_scripted_manual_session_reproduces_the_automatic_coarse_path(
+        coarse: Taught, part: Part, fillet: "teaching_service_pb2.EdgeModel",
+        cell: CellClient) -> None:
+    """An operator's script: from where the automatic teach started, look and record; then
+    three times step the tool 10 mm along the laser's x, align the sensor (the laser plane
+    squared to the edge, the feature back at the model's place) and record. Every manual point
+    lies on the automatic coarse path."""
+    look_at(cell, part, TEACH_START_INDEX)
+    automatic = [xyz(p.position_mm) for p in coarse.result.points]
+    with cell.lease("test-teaching-manual"):
+        session = cell.create_teaching_session(fillet.name, session_id="script")
+        assert session.name == "teachingSessions/script"
+        look = cell.locate_in_session(session.name)
+        assert look.status == teaching_service_pb2.EDGE_LOCATE_STATUS_FOUND, look.message
+        assert look.chosen_candidate == 0
+        assert cell.record_point(session.name).point_count == 1
+        with pytest.raises(CellError) as twice:
+            cell.record_point(session.name)
+        assert twice.value.reason == "ALREADY_RECORDED"
+        for _ in range(3):
+            tool = cell.get_robot_state().state.base_tool_pose
+            step = scale((look.laser_x_x, look.laser_x_y, look.laser_x_z), 10.0)
+            target = geometry_pb2.Pose()
+            target.CopyFrom(tool)
+            target.position.x_mm += step[0]
+            target.position.y_mm += step[1]
+            target.position.z_mm += step[2]
+            cell.await_operation(cell.move_to(base_tool_pose=target, linear=True,
+                                              speed_mm_per_s=20.0),
+                                 robot_service_pb2.MoveToResult)
+            aligned = cell.align_sensor(session.name)
+            look = aligned.look
+            assert look.chosen_candidate >= 0, look.message
+            cell.record_point(session.name)
+        path = cell.finish_teaching_session(session.name, path_id="manual-script")
+    manual = [xyz(p.position) for p in path.feature_poses]
+    distances = [distance_to_polyline(q, automatic) for q in manual]
+    print(f"[figure] scripted manual session: {len(manual)} points, at most "
+          f"{max(distances):.4f} mm from the automatic coarse path "
+          f"({', '.join(f'{d:.4f}' for d in distances)})")
+    assert len(manual) == 4
+    assert path.kind == teaching_service_pb2.PATH_KIND_COARSE
+    assert path.produced_by == "teachingSessions/script"
+    assert max(distances) <= 0.05
+    with pytest.raises(CellError) as ended:
+        cell.get_teaching_session("script")
+    assert ended.value.code == grpc.StatusCode.NOT_FOUND
 
 
 # -- cellctl -----------------------------------------------------------------------------------
