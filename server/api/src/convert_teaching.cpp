@@ -280,6 +280,20 @@ CoarseTeachRequest FromProto(const cell::v1::TeachCoarsePathRequest& r) {
     out.start_T_base_tool = FromProto(r.start_tool_pose(), "start_tool_pose");
   }
   out.direction = DirectionFromProto(r.direction());
+  switch (r.ambiguity()) {
+    case cell::v1::AMBIGUITY_RULE_UNSPECIFIED:
+    case cell::v1::AMBIGUITY_RULE_NEAREST:
+      out.ask_on_ambiguity = false;
+      break;
+    case cell::v1::AMBIGUITY_RULE_ASK:
+      out.ask_on_ambiguity = true;
+      break;
+    default:
+      throw Error(
+          ErrorCode::kInvalidArgument, "INVALID_ENUM_VALUE",
+          fmt::format("ambiguity = {} is not an AmbiguityRule", static_cast<int>(r.ambiguity())),
+          "ambiguity");
+  }
   out.spacing_mm = OrDefault(r.spacing_mm(), out.spacing_mm, "spacing_mm");
   out.max_length_mm = OrDefault(r.max_length_mm(), out.max_length_mm, "max_length_mm");
   out.step_speed_fraction =

@@ -5,6 +5,7 @@
 // or the length limit is reached. The points become a coarse path.
 
 #include <cmath>
+#include <thread>
 
 #include <fmt/chrono.h>
 #include <fmt/format.h>
@@ -18,6 +19,35 @@
 #include "cellsrv/teaching/coarse_path.h"
 
 namespace cellsrv {
+
+const teaching::EdgeCandidate* Cell::AskOperator(OperationContext& context,
+                                                 const ScanSample& sample,
+                                                 const EdgeModelRecord& model,
+                                                 const Eigen::Isometry3d& T_wrist_laser,
+                                                 const teaching::EdgeLocateResult& located) {
+  const std::string id = context.operation_id();
+  {
+    std::lock_guard lock(sessions_mutex_);
+    SessionLocked(id).last_look = MakeLook(sample, model.model, T_wrist_laser);
+  }
+  context.ReportProgress(
+      fmt::format("waiting for a choice: {} candidates at profile {}; ChooseCandidate on "
+                  "teachingSessions/{}",
+                  located.candidates.size(), sample.profile.sequence, id),
+      0.0);
+  for (;;) {
+    context.ThrowIfCancelled("the choice among the candidates");
+    if (context.shutting_down()) context.ThrowCancelled("the choice among the candidates");
+    {
+      std::lock_guard lock(sessions_mutex_);
+      const int chosen = SessionLocked(id).last_look->chosen;
+      if (chosen >= 0 && static_cast<std::size_t>(chosen) < located.candidates.size()) {
+        return &located.candidates[static_cast<std::size_t>(chosen)];
+      }
+    }
+    std::this_thread::sleep_for(internal::kPollPeriod);
+  }
+}
 
 std::string Cell::NewPathId(const std::string& prefix, const std::string& requested) {
   return WithDatabase([&](storage::Database& db) {
@@ -85,6 +115,15 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
                 "edge_model is required: the model that finds the feature", "edge_model");
   }
   const std::string path_id = NewPathId("coarse", request.path_id);
+  if (request.ask_on_ambiguity) {
+    std::lock_guard lock(sessions_mutex_);
+    if (sessions_.size() >= kMaxTeachingSessions) {
+      throw Error(ErrorCode::kResourceExhausted, "TOO_MANY_SESSIONS",
+                  fmt::format("{} teaching sessions are open, the most there can be; a teach that "
+                              "asks the operator needs one: finish or delete one",
+                              sessions_.size()));
+    }
+  }
   const EdgeModelRecord model = GetEdgeModel(request.edge_model_id);
   const storage::Calibration laser = ActiveLaserCalibration();
   const bool detach = Detach(command);
@@ -110,6 +149,25 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
        .lease_id = command.lease_id,
        .detached = detach},
       [this, request, model, laser, path_id](OperationContext& context) -> std::any {
+        // The operator answers ambiguous looks through a session named after the operation.
+        struct SessionScope {
+          Cell* cell;
+          std::string id;
+          ~SessionScope() {
+            if (id.empty()) return;
+            std::lock_guard sessions_lock(cell->sessions_mutex_);
+            cell->sessions_.erase(id);
+          }
+        } scope{this, request.ask_on_ambiguity ? context.operation_id() : std::string()};
+        if (request.ask_on_ambiguity) {
+          std::lock_guard sessions_lock(sessions_mutex_);
+          TeachingSession session;
+          session.id = scope.id;
+          session.edge_model_id = model.stored.id;
+          session.laser_calibration_id = laser.id;
+          session.create_time = std::chrono::system_clock::now();
+          sessions_[session.id] = session;
+        }
         Robot& robot = hardware_->robot();
         const CellTime started = hardware_->clock().now();
         const Eigen::Isometry3d T_wrist_laser = laser.T_wrist_x->ToIsometry();
@@ -133,6 +191,9 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
           const ScanSample s = SnapshotWithPose(context);
           teaching::LocateEdge(model.model, s.profile, settings, workspace, located);
           const teaching::EdgeCandidate* c = teaching::NearestCandidate(located, sample);
+          if (request.ask_on_ambiguity && located.status == teaching::EdgeStatus::kAmbiguous) {
+            c = AskOperator(context, s, model, T_wrist_laser, located);
+          }
           if (c == nullptr) {
             *why = fmt::format("profile {}: {} ({})", s.profile.sequence,
                                teaching::ToString(located.status), located.failure_message);

@@ -1100,5 +1100,65 @@ TEST_F(AmbiguousSceneTest, AutomaticCoarseTeachingTakesTheCandidateNearestThePre
   EXPECT_LT(worst, 0.1);
 }
 
+// Asking the operator: the teach waits at every ambiguous look until the operator chooses in the
+// session named after the operation; choosing the lower corner each time teaches the lower one.
+TEST_F(AmbiguousSceneTest, AutomaticCoarseTeachingAsksTheOperatorAndFollowsTheChoice) {
+  LearnCorner();
+  StoreTrueLaserCalibration();
+  LookAtFeature(Lower(-60.0), n_, x_);
+  grpc::Status status;
+  v1::TeachCoarsePathRequest request;
+  request.set_edge_model("edgeModels/corner");
+  request.set_path_id("stair-asked");
+  request.set_max_length_mm(30.0);
+  request.set_ambiguity(v1::AMBIGUITY_RULE_ASK);
+  const v1::Operation started = TeachCoarse(request, &status);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const std::string id = started.name().substr(std::string("operations/").size());
+  int asked = 0;
+  std::uint64_t answered = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(5);
+  while (!cell_->operations().Get(id).done && std::chrono::steady_clock::now() < deadline) {
+    const TeachingSession session = cell_->GetTeachingSession(id);
+    if (session.last_look && session.last_look->chosen < 0 &&
+        session.last_look->profile_sequence != answered) {
+      ++asked;
+      answered = session.last_look->profile_sequence;
+      int lower = -1;
+      for (std::size_t i = 0; i < session.last_look->candidates.size(); ++i) {
+        if (ToLine(session.last_look->candidates[i].position_mm, Lower(0.0)) < 1.0) {
+          lower = static_cast<int>(i);
+        }
+      }
+      ASSERT_GE(lower, 0);
+      v1::ChooseCandidateRequest choose;
+      choose.set_name("teachingSessions/" + id);
+      choose.set_candidate_index(lower);
+      v1::ChooseCandidateResponse chosen;
+      ASSERT_TRUE(Session(&v1::TeachingService::Stub::ChooseCandidate, choose, &chosen).ok());
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  const v1::Operation op = WaitDone(started.name());
+  ASSERT_TRUE(op.has_response()) << op.error().message();
+  v1::TeachCoarsePathResult result;
+  ASSERT_TRUE(op.response().UnpackTo(&result));
+  double worst = 0.0;
+  for (const auto& p : result.points()) {
+    worst = std::max(worst, ToLine(Eigen::Vector3d(p.position_mm().x_mm(), p.position_mm().y_mm(),
+                                                   p.position_mm().z_mm()),
+                                   Lower(0.0)));
+  }
+  std::printf(
+      "[figure] ambiguous stair, asking the operator: asked %d times, %d points over "
+      "%.1f mm, %.4f mm at most from the chosen lower corner\n",
+      asked, result.points_size(), result.length_mm(), worst);
+  EXPECT_EQ(asked, result.points_size());
+  EXPECT_GE(result.points_size(), 3);
+  EXPECT_LT(worst, 0.1);
+  // The session ends with the teach.
+  EXPECT_THROW(cell_->GetTeachingSession(id), Error);
+}
+
 }  // namespace
 }  // namespace cellsrv::api::testing

@@ -353,6 +353,12 @@ class Cell {
   // pose and `T_wrist_laser`; the best is chosen when the model found the feature outright.
   static SessionLook MakeLook(const ScanSample& sample, const teaching::EdgeModel& model,
                               const Eigen::Isometry3d& T_wrist_laser);
+  // An ambiguous look of an automatic coarse teach put to the operator: the look goes into the
+  // session named after the operation, and the teach waits (cancellable) for ChooseCandidate.
+  const teaching::EdgeCandidate* AskOperator(OperationContext& context, const ScanSample& sample,
+                                             const EdgeModelRecord& model,
+                                             const Eigen::Isometry3d& T_wrist_laser,
+                                             const teaching::EdgeLocateResult& located);
   // The session (kNotFound SESSION_NOT_FOUND); requires sessions_mutex_.
   TeachingSession& SessionLocked(const std::string& session_id);
   // One profile snapshot with its latched pose, inside an operation holding the scanner

@@ -70,6 +70,9 @@ struct CoarseTeachRequest {
   /// straight line through a bend's turn can cross a wrist singularity), (0, 1] of each
   /// joint's maximum.
   double step_speed_fraction = 0.25;
+  /// Where several candidates fit: false, the one nearest to the prediction; true, ask the
+  /// operator through the teaching session named after the operation (ChooseCandidate).
+  bool ask_on_ambiguity = false;
 };
 
 /// One point of a coarse path as it was seen.
