@@ -23,6 +23,36 @@ namespace {
 
 namespace v1 = cell::v1;
 
+// Distance from `q` to the polyline `line` (two points or more).
+double ToPolyline(const Eigen::Vector3d& q, const std::vector<Eigen::Vector3d>& line) {
+  double best = std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i + 1 < line.size(); ++i) {
+    const Eigen::Vector3d d = line[i + 1] - line[i];
+    const double t = std::clamp((q - line[i]).dot(d) / d.squaredNorm(), 0.0, 1.0);
+    best = std::min(best, (line[i] + t * d - q).norm());
+  }
+  return best;
+}
+
+struct Deviation {
+  double rms = 0.0;
+  double max = 0.0;
+};
+
+// How far `points` lie from the polyline `line`.
+Deviation DeviationFrom(const std::vector<Eigen::Vector3d>& points,
+                        const std::vector<Eigen::Vector3d>& line) {
+  Deviation out;
+  double sum = 0.0;
+  for (const Eigen::Vector3d& q : points) {
+    const double d = ToPolyline(q, line);
+    out.max = std::max(out.max, d);
+    sum += d * d;
+  }
+  out.rms = std::sqrt(sum / static_cast<double>(std::max<std::size_t>(1, points.size())));
+  return out;
+}
+
 class TeachingTest : public MockCellApiTest {
  protected:
   TeachingTest() : MockCellApiTest(28, 10.0) {}
@@ -71,15 +101,7 @@ class TeachingTest : public MockCellApiTest {
 
   // Distance from a base point to the true feature polyline (0.1 mm apart, so the nearest
   // segment is enough).
-  double DistanceToFeature(const Eigen::Vector3d& q) const {
-    double best = std::numeric_limits<double>::infinity();
-    for (std::size_t i = 0; i + 1 < feature_.size(); ++i) {
-      const Eigen::Vector3d a = feature_[i], d = feature_[i + 1] - a;
-      const double t = std::clamp((q - a).dot(d) / d.squaredNorm(), 0.0, 1.0);
-      best = std::min(best, (a + t * d - q).norm());
-    }
-    return best;
-  }
+  double DistanceToFeature(const Eigen::Vector3d& q) const { return ToPolyline(q, feature_); }
 
   std::unique_ptr<v1::TeachingService::Stub> teaching_stub_;
   std::vector<Eigen::Vector3d> feature_;
@@ -428,14 +450,7 @@ TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
   fine_request.set_path_id("edge-fine");
   const v1::TeachFinePathResult fine = TeachFineToEnd(fine_request);
   const std::vector<Eigen::Vector3d> fine_positions = PathPositions("paths/edge-fine");
-  double fine_worst = 0.0;
-  double fine_sum = 0.0;
-  for (const Eigen::Vector3d& q : fine_positions) {
-    const double d = DistanceToFeature(q);
-    fine_worst = std::max(fine_worst, d);
-    fine_sum += d * d;
-  }
-  const double fine_rms = std::sqrt(fine_sum / std::max<std::size_t>(1, fine_positions.size()));
+  const auto [fine_rms, fine_worst] = DeviationFrom(fine_positions, feature_);
   std::printf(
       "[figure] fine teach at 10 mm/s: %zu poses over %.1f mm; %.4f mm RMS, %.4f mm max from the "
       "true curve; %lld profiles (%lld paired, %lld unpaired, %lld located, %lld outliers), "
@@ -590,19 +605,7 @@ TEST_F(FineTeachingLatencyTest, EveryProfileIsPairedWithItsOwnPoseThroughOneSeco
   const std::vector<Eigen::Vector3d> b = PathPositions("paths/fine-spiked");
   ASSERT_GE(a.size(), 2U);
   ASSERT_GE(b.size(), 2U);
-  double worst = 0.0;
-  double sum = 0.0;
-  for (const Eigen::Vector3d& q : b) {
-    double best = std::numeric_limits<double>::infinity();
-    for (std::size_t i = 0; i + 1 < a.size(); ++i) {
-      const Eigen::Vector3d d = a[i + 1] - a[i];
-      const double t = std::clamp((q - a[i]).dot(d) / d.squaredNorm(), 0.0, 1.0);
-      best = std::min(best, (a[i] + t * d - q).norm());
-    }
-    worst = std::max(worst, best);
-    sum += best * best;
-  }
-  const double rms = std::sqrt(sum / static_cast<double>(b.size()));
+  const auto [rms, worst] = DeviationFrom(b, a);
   const double ends = std::max((a.front() - b.front()).norm(), (a.back() - b.back()).norm());
   std::printf(
       "[figure] fine pass with 1 s latency spikes (default errors): %lld profiles, %lld paired, "
@@ -639,19 +642,7 @@ TEST_F(FineTeachingLatencyTest, StopAndLookGivesThePathContinuousMotionGives) {
   const std::vector<Eigen::Vector3d> b = PathPositions("paths/fine-stop-and-look");
   ASSERT_GE(a.size(), 2U);
   ASSERT_GE(b.size(), 2U);
-  double worst = 0.0;
-  double sum = 0.0;
-  for (const Eigen::Vector3d& q : b) {
-    double best = std::numeric_limits<double>::infinity();
-    for (std::size_t i = 0; i + 1 < a.size(); ++i) {
-      const Eigen::Vector3d d = a[i + 1] - a[i];
-      const double t = std::clamp((q - a[i]).dot(d) / d.squaredNorm(), 0.0, 1.0);
-      best = std::min(best, (a[i] + t * d - q).norm());
-    }
-    worst = std::max(worst, best);
-    sum += best * best;
-  }
-  const double rms = std::sqrt(sum / static_cast<double>(b.size()));
+  const auto [rms, worst] = DeviationFrom(b, a);
   std::printf(
       "[figure] stop and look every 1 mm: %lld looks, %lld located, cell time %.1f s (continuous "
       "%.1f s); path %.4f mm RMS, %.4f mm max from the continuous pass's, lengths %.2f and %.2f "
@@ -838,15 +829,8 @@ TEST_F(MeshTeachingTest, ASharpEdgeOfAnStlPartIsTaughtCoarseAndFineOnItsTrueEdge
   fine_request.set_coarse_path("paths/mesh-coarse");
   fine_request.set_path_id("mesh-fine");
   const v1::TeachFinePathResult fine = TeachFineToEnd(fine_request);
-  double fine_worst = 0.0;
-  double fine_sum = 0.0;
   const std::vector<Eigen::Vector3d> positions = PathPositions("paths/mesh-fine");
-  for (const Eigen::Vector3d& q : positions) {
-    const double d = DistanceToFeature(q);
-    fine_worst = std::max(fine_worst, d);
-    fine_sum += d * d;
-  }
-  const double fine_rms = std::sqrt(fine_sum / std::max<std::size_t>(1, positions.size()));
+  const auto [fine_rms, fine_worst] = DeviationFrom(positions, feature_);
   std::printf(
       "[figure] STL part, sharp edge: coarse %d points over %.1f mm (stopped: %s: %s), %.4f mm "
       "RMS, "
