@@ -86,11 +86,6 @@ class InterruptGuard {
   std::thread watcher_;
 };
 
-// The server waits up to this for a profile's latched pose (scan_pose_timeout_ms, default 5 s
-// of cell time); a client waiting for the last profile of a scan allows it on top of its
-// deadline.
-constexpr double kPoseWaitS = 5.0;
-
 }  // namespace
 
 std::string DefaultClientName() {

@@ -32,6 +32,11 @@
 
 namespace cellctl {
 
+/// The server waits up to this for a profile's latched pose (scan_pose_timeout_ms, default 5 s
+/// of cell time) [s]; a client waiting for a profile with its pose (a trigger, a session's look,
+/// the last profile of a scan) allows it on top of its deadline.
+inline constexpr double kPoseWaitS = 5.0;
+
 struct Options {
   std::string address = "127.0.0.1:50051";
   bool json = false;
@@ -133,6 +138,20 @@ class Client {
   /// their result's figures (or, with --json, the result message).
   int TeachCoarse(const cell::v1::TeachCoarsePathRequest& request, bool detach);
   int TeachFine(const cell::v1::TeachFinePathRequest& request, bool detach);
+  /// Manual teaching sessions. Only locate and align move a device (the scanner, the robot) and
+  /// take the lease; align is an operation followed as the teaching ones are.
+  int SessionCreate(const cell::v1::CreateTeachingSessionRequest& request);
+  int SessionGet(const std::string& name);
+  int SessionDelete(const std::string& name);
+  /// The session's new look, printed; with `png`, drawn with its profile (the scanner's latest,
+  /// read while the lease is still held, so that it is the look's unless another holder of a
+  /// --lease-id took one meanwhile: then the drawing has the candidates only and says so).
+  int SessionLocate(const std::string& name, const std::string& png);
+  int SessionChoose(const std::string& name, int candidate_index);
+  int SessionAlign(const cell::v1::AlignSensorRequest& request);
+  int SessionRecord(const cell::v1::RecordPointRequest& request);
+  /// Stores the session's points as a coarse path and prints it.
+  int SessionFinish(const cell::v1::FinishTeachingSessionRequest& request);
   int PathGet(const std::string& name);
   /// Every page, oldest first; `kind` UNSPECIFIED lists all.
   int PathList(cell::v1::PathKind kind);

@@ -39,31 +39,38 @@
 //                          [--name NAME] | model get NAME | model list | model delete NAME |
 //             teach locate --model NAME [--png FILE] [--search Y_MIN Y_MAX] |
 //             teach coarse --model NAME [--direction +x|-x] [--spacing MM] [--max-length MM]
+//                          [--ambiguity nearest|ask]
 //                          [--step-speed-fraction F] [--start-pose X,Y,Z,QW,QX,QY,QZ] [--id ID]
 //                          [--name NAME] [--detach] |
 //             teach fine --coarse PATH [--mode continuous|stop-and-look] [--speed MM_PER_S]
 //                        [--rate-hz R] [--spacing MM] [--smoothing MM] [--look-spacing MM]
-//                        [--id ID] [--name NAME] [--detach] |
+//                        [--direction +x|-x] [--id ID] [--name NAME] [--detach] |
+//             session create --model NAME [--id ID] | session get NAME | session delete NAME |
+//             session locate NAME [--png FILE] | session choose NAME INDEX |
+//             session align NAME [--half-length MM] [--keep-position] |
+//             session record NAME [--orientation feature|tool] [--rotation RX RY RZ] |
+//             session finish NAME [--path-id ID] [--name DISPLAY] |
 //             path get NAME | path list [--kind coarse|fine] | path delete NAME |
 //             path export NAME --format csv|json|ply --out FILE
 //
 // Commands that move the robot or change a device (robot move, jog, reset, tool; scanner start,
 // stop, trigger, scan; calibrate; calibration activate of a tool calibration; teach coarse and
-// fine) take the cell's
-// control lease for as long as they run, named by --client-name (default cellctl@<hostname>),
-// or use the lease given with --lease-id (e.g. one that `cellctl lease hold` keeps). robot stop
-// never needs it.
+// fine; session locate and align) take the cell's control lease for as long as they run, named by
+// --client-name (default cellctl@<hostname>), or use the lease given with --lease-id (e.g. one that
+// `cellctl lease hold` keeps). robot stop never needs it.
 //
 // Commands that wait for an operation (robot move, scanner scan, calibrate, teach coarse and
-// fine) show its progress:
+// fine, session align) show its progress:
 // one line redrawn in place on a terminal, a line per stage and per 10 % otherwise. Ctrl-C asks
 // the server to cancel the operation and waits for it to end (a second Ctrl-C quits at once).
 // calibrate ends with the calibration's quality report (with --json: the result message);
 // calibrate verify exits 1 when the calibration no longer holds. Calibration NAMEs are
 // "calibrations/{id}" or just the id, edge model NAMEs "edgeModels/{id}" or the id, path NAMEs
-// "paths/{id}" or the id. model create and teach locate use the scanner's latest profile (teach
-// locate draws it in the terminal and, with --png, to a PNG file); a feature not found is a
-// result (exit 0). path export writes the path's poses (formats in teach.h).
+// "paths/{id}" or the id, session NAMEs "teachingSessions/{id}" or the id. model create and teach
+// locate use the scanner's latest profile (teach locate draws it in the terminal and, with --png,
+// to a PNG file); a feature not found is a result (exit 0), in session locate too (which takes a
+// profile of its own and, with --png, draws it). path export writes the path's poses (formats in
+// teach.h).
 //
 // Exit status: 0 on success, 1 when the server answered with an error (printed to stderr as
 // "cellctl: CODE: message (reason R, field F)"), 2 on bad usage, 3 when the server cannot be
@@ -448,6 +455,13 @@ static int Run(int argc, char** argv) {
   teach_coarse->add_option("--max-length", max_length_mm,
                            "stop after this length [mm] "
                            "(default 2000)");
+  std::string ambiguity;
+  teach_coarse
+      ->add_option("--ambiguity", ambiguity,
+                   "where several candidates fit: nearest (default: the one nearest the "
+                   "prediction) or ask (wait for `session choose` on the session named after the "
+                   "operation)")
+      ->check(CLI::IsMember({"nearest", "ask"}));
   teach_coarse->add_option("--step-speed-fraction", step_speed_fraction,
                            "speed of the steps, (0, 1] of each joint's maximum (default 0.25)");
   auto* start_pose_opt =
@@ -472,6 +486,74 @@ static int Run(int argc, char** argv) {
   teach_fine->add_option("--smoothing", smoothing_mm, "half-width of the smoothing [mm]");
   teach_fine->add_option("--look-spacing", look_spacing_mm,
                          "stop-and-look: between the looks [mm] (default 0.5)");
+  std::string fine_direction;
+  teach_fine
+      ->add_option("--direction", fine_direction,
+                   "+x (default) or -x: the laser's x along the path or against it; give the "
+                   "direction the coarse path was taught with")
+      ->check(CLI::IsMember({"+x", "-x"}));
+
+  // Manual teaching: the operator jogs the robot (robot jog, or a lease of their own with
+  // --lease-id) and a session looks, aligns and records.
+  auto* session = cli.add_subcommand(
+      "session", "manual teaching: locate, align and record points by hand, store a coarse path");
+  session->require_subcommand(1);
+  std::string session_name, session_model, session_id;
+  auto* session_create =
+      session->add_subcommand("create", "start a session (needs an active laser calibration)");
+  session_create->add_option("--model", session_model, "edgeModels/{id} or the id")->required();
+  session_create->add_option("--id", session_id,
+                             "session id ([a-z][a-z0-9-]*); default from the time");
+  auto* session_get = session->add_subcommand("get", "a session: its points and its last look");
+  auto* session_delete = session->add_subcommand("delete", "abandon a session; nothing is stored");
+  auto* session_locate = session->add_subcommand(
+      "locate",
+      "take a profile where the robot is and locate the feature (holds the lease): the look's "
+      "status and candidates");
+  std::string session_png;
+  session_locate->add_option(
+      "--png", session_png,
+      "also draw the look's profile and candidates to a PNG (the look does not carry its "
+      "profile: the scanner's latest is read right after, under the same lease)");
+  auto* session_choose =
+      session->add_subcommand("choose", "choose a candidate of an ambiguous look");
+  int candidate_index = 0;
+  auto* session_align = session->add_subcommand(
+      "align",
+      "square the laser plane to the path with a short pass, and put the feature at the "
+      "model's place (an operation; holds the lease; waits)");
+  double half_length_mm = 0.0;
+  bool keep_position = false;
+  session_align->add_option("--half-length", half_length_mm,
+                            "half-length of the pass along the laser's x [mm], 1 to 20 "
+                            "(default 4)");
+  session_align->add_flag("--keep-position", keep_position,
+                          "only turn the laser: keep the feature where it is in the laser plane");
+  auto* session_record = session->add_subcommand("record", "record the last look's feature point");
+  std::string record_orientation;
+  std::vector<double> record_rotation;
+  session_record
+      ->add_option("--orientation", record_orientation,
+                   "feature (default: x along the path, z into the surface) or tool (as "
+                   "jogged)")
+      ->check(CLI::IsMember({"feature", "tool"}));
+  session_record
+      ->add_option("--rotation", record_rotation,
+                   "RX RY RZ: a rotation relative to that orientation, about its x, then y, then "
+                   "z [deg], each within +-180")
+      ->expected(3);
+  auto* session_finish =
+      session->add_subcommand("finish", "store the recorded points as a coarse path; ends it");
+  std::string finish_path_id, finish_display_name;
+  session_finish->add_option("--path-id", finish_path_id,
+                             "path id ([a-z][a-z0-9-]*); default from the time");
+  session_finish->add_option("--name", finish_display_name, "a name for people (default: the id)");
+  for (auto* sub : {session_get, session_delete, session_locate, session_choose, session_align,
+                    session_record, session_finish}) {
+    sub->add_option("name", session_name, "teachingSessions/{id} or the id")->required();
+  }
+  session_choose->add_option("index", candidate_index, "the candidate's index, as `locate` shows")
+      ->required();
 
   auto* path = cli.add_subcommand("path", "taught paths: show, list, delete, export");
   path->require_subcommand(1);
@@ -719,6 +801,10 @@ static int Run(int argc, char** argv) {
     request.set_spacing_mm(coarse_spacing_mm);
     request.set_max_length_mm(max_length_mm);
     request.set_step_speed_fraction(step_speed_fraction);
+    if (!ambiguity.empty()) {
+      request.set_ambiguity(ambiguity == "ask" ? v1::AMBIGUITY_RULE_ASK
+                                               : v1::AMBIGUITY_RULE_NEAREST);
+    }
     return client.TeachCoarse(request, teach_detach);
   }
   if (*teach_fine) {
@@ -732,7 +818,47 @@ static int Run(int argc, char** argv) {
     request.set_spacing_mm(fine_spacing_mm);
     request.set_smoothing_mm(smoothing_mm);
     request.set_look_spacing_mm(look_spacing_mm);
+    if (!fine_direction.empty()) {
+      request.set_direction(*cellctl::TravelDirectionFromWord(fine_direction));
+    }
     return client.TeachFine(request, teach_detach);
+  }
+  if (*session_create) {
+    v1::CreateTeachingSessionRequest request;
+    request.set_teaching_session_id(session_id);
+    request.set_edge_model(cellctl::EdgeModelName(session_model));
+    return client.SessionCreate(request);
+  }
+  if (*session_get) return client.SessionGet(session_name);
+  if (*session_delete) return client.SessionDelete(session_name);
+  if (*session_locate) return client.SessionLocate(session_name, session_png);
+  if (*session_choose) return client.SessionChoose(session_name, candidate_index);
+  if (*session_align) {
+    v1::AlignSensorRequest request;
+    request.set_name(cellctl::SessionName(session_name));
+    request.set_pass_half_length_mm(half_length_mm);
+    request.set_keep_position(keep_position);
+    return client.SessionAlign(request);
+  }
+  if (*session_record) {
+    v1::RecordPointRequest request;
+    request.set_name(cellctl::SessionName(session_name));
+    if (!record_orientation.empty()) {
+      request.set_orientation(*cellctl::RecordOrientationFromWord(record_orientation));
+    }
+    if (!record_rotation.empty()) {
+      request.set_rotation_x_deg(record_rotation[0]);
+      request.set_rotation_y_deg(record_rotation[1]);
+      request.set_rotation_z_deg(record_rotation[2]);
+    }
+    return client.SessionRecord(request);
+  }
+  if (*session_finish) {
+    v1::FinishTeachingSessionRequest request;
+    request.set_name(cellctl::SessionName(session_name));
+    request.set_path_id(finish_path_id);
+    request.set_display_name(finish_display_name);
+    return client.SessionFinish(request);
   }
   if (*path_get) return client.PathGet(path_name);
   if (*path_list) {

@@ -1,6 +1,6 @@
 // cellctl's teaching commands (`model create|get|list|delete`, `teach locate|coarse|fine`,
-// `path get|list|delete|export`), the text forms of their results, the locate drawings and the
-// path export formats.
+// `session create|get|delete|locate|choose|align|record|finish`, `path get|list|delete|export`),
+// the text forms of their results, the locate drawings and the path export formats.
 
 #include "teach.h"
 
@@ -81,14 +81,66 @@ std::vector<std::pair<double, double>> ValidPoints(const v1::Profile& p) {
 
 bool Found(const v1::LocateEdgeResponse& r) { return r.status() == v1::EDGE_LOCATE_STATUS_FOUND; }
 
-// The candidates to mark as such: all but the one that is the located point.
-std::vector<int> OtherCandidates(const v1::LocateEdgeResponse& r) {
+// What the drawings show of a locate (a LocateEdgeResponse, or a session's look): the status,
+// the feature point when there is one (the one found, or a session's chosen candidate) and every
+// candidate, labelled by rank from 1 (a locate) or by the index `session choose` takes (a look).
+struct Drawn {
+  v1::EdgeLocateStatus status = v1::EDGE_LOCATE_STATUS_UNSPECIFIED;
+  std::string message;
+  std::uint64_t profile_sequence = 0;
+  bool has_point = false;
+  double point_y_mm = 0.0;
+  double point_z_mm = 0.0;
+  double orientation_deg = 0.0;
+  double score = 0.0;
+  std::vector<v1::EdgeCandidate> candidates;
+  int chosen = -1;      // a look's chosen candidate; -1 for a locate, or none chosen
+  int first_label = 1;  // the label of candidates[0]
+};
+
+Drawn FromLocate(const v1::LocateEdgeResponse& r) {
+  Drawn d;
+  d.status = r.status();
+  d.message = r.message();
+  d.profile_sequence = r.profile_sequence();
+  d.has_point = Found(r);
+  d.point_y_mm = r.point_y_mm();
+  d.point_z_mm = r.point_z_mm();
+  d.orientation_deg = r.orientation_deg();
+  d.score = r.score();
+  d.candidates.assign(r.candidates().begin(), r.candidates().end());
+  return d;
+}
+
+Drawn FromLook(const v1::SessionLook& look) {
+  Drawn d;
+  d.status = look.status();
+  d.message = look.message();
+  d.profile_sequence = look.profile_sequence();
+  for (const auto& c : look.candidates()) d.candidates.push_back(c.candidate());
+  d.first_label = 0;
+  if (look.chosen_candidate() >= 0 && look.chosen_candidate() < look.candidates_size()) {
+    const auto& c = look.candidates(look.chosen_candidate()).candidate();
+    d.chosen = look.chosen_candidate();
+    d.has_point = true;
+    d.point_y_mm = c.y_mm();
+    d.point_z_mm = c.z_mm();
+    d.orientation_deg = c.orientation_deg();
+    d.score = c.score();
+  }
+  return d;
+}
+
+// The candidates to mark as such: all but the one that is the feature point.
+std::vector<int> OtherCandidates(const Drawn& d) {
   std::vector<int> others;
-  for (int i = 0; i < r.candidates_size(); ++i) {
-    const auto& c = r.candidates(i);
-    const bool is_point = Found(r) && std::abs(c.y_mm() - r.point_y_mm()) < 1e-6 &&
-                          std::abs(c.z_mm() - r.point_z_mm()) < 1e-6;
-    if (!is_point && std::isfinite(c.y_mm()) && std::isfinite(c.z_mm())) others.push_back(i);
+  for (int i = 0; i < static_cast<int>(d.candidates.size()); ++i) {
+    const auto& c = d.candidates[static_cast<std::size_t>(i)];
+    const bool is_point = d.has_point && std::abs(c.y_mm() - d.point_y_mm) < 1e-6 &&
+                          std::abs(c.z_mm() - d.point_z_mm) < 1e-6;
+    if (!is_point && std::isfinite(c.y_mm()) && std::isfinite(c.z_mm())) {
+      others.push_back(i);
+    }
   }
   return others;
 }
@@ -111,14 +163,16 @@ struct Box {
   bool empty() const { return !(y_hi >= y_lo); }
 };
 
-Box DrawnBox(const std::vector<std::pair<double, double>>& points,
-             const v1::LocateEdgeResponse& r) {
+Box DrawnBox(const std::vector<std::pair<double, double>>& points, const Drawn& d) {
   Box box;
   for (const auto& [y, z] : points) box.Add(y, z);
-  if (Found(r) && std::isfinite(r.point_y_mm()) && std::isfinite(r.point_z_mm())) {
-    box.Add(r.point_y_mm(), r.point_z_mm());
+  if (d.has_point && std::isfinite(d.point_y_mm) && std::isfinite(d.point_z_mm)) {
+    box.Add(d.point_y_mm, d.point_z_mm);
   }
-  for (const int i : OtherCandidates(r)) box.Add(r.candidates(i).y_mm(), r.candidates(i).z_mm());
+  for (const int i : OtherCandidates(d)) {
+    box.Add(d.candidates[static_cast<std::size_t>(i)].y_mm(),
+            d.candidates[static_cast<std::size_t>(i)].z_mm());
+  }
   if (box.empty()) {
     box.Add(-25.0, 80.0);
     box.Add(25.0, 130.0);
@@ -390,6 +444,28 @@ std::string PathName(const std::string& name_or_id) {
   return name_or_id.find('/') == std::string::npos ? "paths/" + name_or_id : name_or_id;
 }
 
+std::string SessionName(const std::string& name_or_id) {
+  return name_or_id.find('/') == std::string::npos ? "teachingSessions/" + name_or_id : name_or_id;
+}
+
+std::optional<v1::RecordOrientation> RecordOrientationFromWord(const std::string& word) {
+  if (word == "feature") return v1::RECORD_ORIENTATION_FEATURE;
+  if (word == "tool") return v1::RECORD_ORIENTATION_TOOL;
+  return std::nullopt;
+}
+
+std::string RecordOrientationWord(v1::RecordOrientation orientation) {
+  switch (orientation) {
+    case v1::RECORD_ORIENTATION_UNSPECIFIED:  // the server's default
+    case v1::RECORD_ORIENTATION_FEATURE:
+      return "feature";
+    case v1::RECORD_ORIENTATION_TOOL:
+      return "tool";
+    default:
+      return std::to_string(static_cast<int>(orientation));
+  }
+}
+
 std::optional<PathFormat> PathFormatFromWord(const std::string& word) {
   if (word == "csv") return PathFormat::kCsv;
   if (word == "json") return PathFormat::kJson;
@@ -467,8 +543,9 @@ void PrintLocate(const std::string& edge_model, const v1::Profile& profile,
 
 std::string LocatePlot(const v1::Profile& profile, const v1::LocateEdgeResponse& r,
                        const SearchWindow& window, int columns, int rows) {
+  const Drawn d = FromLocate(r);
   const auto points = ValidPoints(profile);
-  const Box box = DrawnBox(points, r);
+  const Box box = DrawnBox(points, d);
   columns = std::max(columns, 8);
   rows = std::max(rows, 4);
   // A character cell is about twice as tall as it is wide: a row spans two columns' worth.
@@ -496,8 +573,11 @@ std::string LocatePlot(const v1::Profile& profile, const v1::LocateEdgeResponse&
     }
   }
   for (const auto& [y, z] : points) put(y, z, '.');
-  for (const int i : OtherCandidates(r)) put(r.candidates(i).y_mm(), r.candidates(i).z_mm(), 'o');
-  if (Found(r)) put(r.point_y_mm(), r.point_z_mm(), '@');
+  for (const int i : OtherCandidates(d)) {
+    put(d.candidates[static_cast<std::size_t>(i)].y_mm(),
+        d.candidates[static_cast<std::size_t>(i)].z_mm(), 'o');
+  }
+  if (d.has_point) put(d.point_y_mm, d.point_z_mm, '@');
 
   const std::string z_top = fmt::format("{:.1f}", z0);
   const std::string z_bottom = fmt::format("{:.1f}", z0 + used_rows * row_mm);
@@ -521,9 +601,13 @@ std::string LocatePlot(const v1::Profile& profile, const v1::LocateEdgeResponse&
   return out;
 }
 
-bool WriteLocatePng(const std::string& path, const std::string& edge_model,
-                    const v1::Profile& profile, const v1::LocateEdgeResponse& r,
-                    const SearchWindow& window, std::string& error) {
+namespace {
+
+// The PNG of WriteLocatePng and WriteSessionLookPng: `title` names what was located (the edge
+// model, the session); `note`, when not empty, is written at the top of the plot.
+bool DrawPng(const std::string& path, const std::string& title, const v1::Profile& profile,
+             const Drawn& d, const SearchWindow& window, const std::string& note,
+             std::string& error) {
   constexpr int kW = kLocatePngWidthPx, kH = kLocatePngHeightPx;
   constexpr int kLeft = 84, kRight = 24, kTop = 84, kBottom = 100;
   constexpr int kPlotW = kW - kLeft - kRight, kPlotH = kH - kTop - kBottom;
@@ -531,7 +615,7 @@ bool WriteLocatePng(const std::string& path, const std::string& edge_model,
 
   // The same scale on both axes [px per mm], the box centred in the plot.
   const auto points = ValidPoints(profile);
-  const Box box = DrawnBox(points, r);
+  const Box box = DrawnBox(points, d);
   const double scale = std::min(kPlotW / (box.y_hi - box.y_lo), kPlotH / (box.z_hi - box.z_lo));
   const double y_first = 0.5 * (box.y_lo + box.y_hi) - 0.5 * kPlotW / scale;
   const double y_last = y_first + kPlotW / scale;
@@ -574,26 +658,36 @@ bool WriteLocatePng(const std::string& path, const std::string& edge_model,
     }
   }
   for (const auto& [y, z] : points) cv::circle(img, at(y, z), 1, kProfile, cv::FILLED);
-  for (const int i : OtherCandidates(r)) {
-    const cv::Point p = at(r.candidates(i).y_mm(), r.candidates(i).z_mm());
+  for (const int i : OtherCandidates(d)) {
+    const auto& c = d.candidates[static_cast<std::size_t>(i)];
+    const cv::Point p = at(c.y_mm(), c.z_mm());
     DrawCandidate(img, p);
-    Text(img, std::to_string(i + 1), {p.x + 9, p.y + 16}, Anchor::kLeft, 0.45, kCandidate);
+    Text(img, std::to_string(i + d.first_label), {p.x + 9, p.y + 16}, Anchor::kLeft, 0.45,
+         kCandidate);
   }
-  if (Found(r)) DrawFeature(img, at(r.point_y_mm(), r.point_z_mm()), r.orientation_deg(), 60);
+  if (d.has_point) DrawFeature(img, at(d.point_y_mm, d.point_z_mm), d.orientation_deg, 60);
 
   // Caption: what was located where, and how well.
-  std::string first = edge_model + " in profile " + std::to_string(r.profile_sequence()) + ": " +
-                      StatusWord(r.status());
-  if (Found(r)) first += fmt::format(", score {:.3f}", r.score());
+  std::string first =
+      title + " in profile " + std::to_string(d.profile_sequence) + ": " + StatusWord(d.status);
+  if (d.chosen >= 0 && d.status != v1::EDGE_LOCATE_STATUS_FOUND) {
+    first += fmt::format(", candidate {} chosen", d.chosen);
+  }
+  if (d.has_point) first += fmt::format(", score {:.3f}", d.score);
   Text(img, first, {8, 22}, Anchor::kLeft, 0.6);
-  std::string second =
-      Found(r) ? fmt::format(
-                     "feature point y {:.3f} mm, z {:.3f} mm, orientation {:.2f} deg; "
-                     "{} candidate(s)",
-                     r.point_y_mm(), r.point_z_mm(), r.orientation_deg(), r.candidates_size())
-               : r.message();
+  std::string second = d.has_point
+                           ? fmt::format(
+                                 "feature point y {:.3f} mm, z {:.3f} mm, orientation {:.2f} deg; "
+                                 "{} candidate(s)",
+                                 d.point_y_mm, d.point_z_mm, d.orientation_deg, d.candidates.size())
+                           : d.message;
   if (second.size() > 110) second = second.substr(0, 107) + "...";
   Text(img, second, {8, 44}, Anchor::kLeft, 0.5);
+  // Inside the plot, where the profile would be (a note says why it is not).
+  if (!note.empty()) {
+    Text(img, note.size() > 110 ? note.substr(0, 107) + "..." : note, {kLeft + 10, kTop + 22},
+         Anchor::kLeft, 0.5, kFeature);
+  }
 
   // Legend, below the axis label.
   const int ly = kH - 18;
@@ -606,7 +700,8 @@ bool WriteLocatePng(const std::string& path, const std::string& edge_model,
   Text(img, "feature point, normal (arrow)", {lx + 18, ly}, Anchor::kLeft, 0.45);
   lx += 250;
   DrawCandidate(img, {lx + 6, ly - 5});
-  Text(img, Found(r) ? "other candidates (rank)" : "candidates (rank)", {lx + 18, ly},
+  const std::string label = d.first_label == 0 ? "index" : "rank";
+  Text(img, (d.has_point ? "other candidates (" : "candidates (") + label + ")", {lx + 18, ly},
        Anchor::kLeft, 0.45);
   if (window.set()) {
     lx += 210;
@@ -632,6 +727,30 @@ bool WriteLocatePng(const std::string& path, const std::string& edge_model,
     return false;
   }
   return true;
+}
+
+}  // namespace
+
+bool WriteLocatePng(const std::string& path, const std::string& edge_model,
+                    const v1::Profile& profile, const v1::LocateEdgeResponse& r,
+                    const SearchWindow& window, std::string& error) {
+  return DrawPng(path, edge_model, profile, FromLocate(r), window, "", error);
+}
+
+bool WriteSessionLookPng(const std::string& path, const std::string& session,
+                         const v1::SessionLook& look, const v1::Profile* profile,
+                         std::string& error) {
+  if (profile != nullptr && profile->sequence() == look.profile_sequence()) {
+    return DrawPng(path, session, *profile, FromLook(look), SearchWindow{}, "", error);
+  }
+  const std::string note =
+      profile == nullptr
+          ? fmt::format("profile {} not drawn: the scanner's latest could not be read",
+                        look.profile_sequence())
+          : fmt::format(
+                "profile {} not drawn: the scanner's latest is {} now; only the candidates are",
+                look.profile_sequence(), profile->sequence());
+  return DrawPng(path, session, v1::Profile(), FromLook(look), SearchWindow{}, note, error);
 }
 
 void PrintPath(const v1::Path& p) {
@@ -710,6 +829,101 @@ void PrintFineResult(const v1::TeachFinePathResult& r) {
             << SecondsText(r.max_pose_delay()) << "\n"
             << "cell time      " << SecondsText(r.cell_time()) << " (measuring "
             << SecondsText(r.measuring_time()) << ")\n";
+}
+
+namespace {
+
+std::string PositionText(const v1::Vector3Mm& p) {
+  return fmt::format("[{:.4f}, {:.4f}, {:.4f}] mm", p.x_mm(), p.y_mm(), p.z_mm());
+}
+
+std::string DirectionText(double x, double y, double z) {
+  return fmt::format("({:.4f}, {:.4f}, {:.4f})", x, y, z);
+}
+
+std::string RotationText(const v1::RecordedPoint& p) {
+  return fmt::format("({:.3f}, {:.3f}, {:.3f}) deg", p.rotation_x_deg(), p.rotation_y_deg(),
+                     p.rotation_z_deg());
+}
+
+}  // namespace
+
+void PrintSessionLook(const std::string& session, const v1::SessionLook& look) {
+  std::cout << "look           profile " << look.profile_sequence() << ", "
+            << StatusWord(look.status()) << "\n";
+  if (!look.message().empty()) std::cout << "message        " << look.message() << "\n";
+  std::cout << "tool pose      " << PoseText(look.tool_pose()) << "\n"
+            << "laser x        "
+            << DirectionText(look.laser_x_x(), look.laser_x_y(), look.laser_x_z()) << " (base)\n"
+            << "candidates     " << look.candidates_size()
+            << (look.candidates().empty() ? "" : ", best first (* chosen)") << "\n";
+  for (int i = 0; i < look.candidates_size(); ++i) {
+    const auto& s = look.candidates(i);
+    const auto& c = s.candidate();
+    std::cout << fmt::format(
+        "  {:>2}{} y {:9.4f} mm  z {:9.4f} mm  score {:.4f}  base {}  normal {}  {}\n", i,
+        i == look.chosen_candidate() ? '*' : ' ', c.y_mm(), c.z_mm(), c.score(),
+        PositionText(s.position_mm()), DirectionText(s.normal_x(), s.normal_y(), s.normal_z()),
+        c.in_range() ? "in range" : "out of range");
+  }
+  std::cout << "chosen         ";
+  if (look.chosen_candidate() >= 0) {
+    std::cout << look.chosen_candidate() << "\n";
+  } else if (look.candidates().empty()) {
+    std::cout << "none (nothing to record: jog onto the feature and locate again)\n";
+  } else {
+    std::cout << "none: choose one with `cellctl session choose " << session << " INDEX`\n";
+  }
+}
+
+void PrintTeachingSession(const v1::TeachingSession& s) {
+  std::cout << "session        " << s.name() << "\n"
+            << "edge model     " << s.edge_model() << "\n"
+            << "calibration    " << (s.laser_calibration().empty() ? "-" : s.laser_calibration())
+            << "\n"
+            << "created        " << TimeText(s.create_time()) << "\n"
+            << "points         " << s.points_size() << "\n";
+  if (!s.points().empty()) {
+    std::cout << "    #  x_mm        y_mm        z_mm        normal (base)               profile  "
+                 "score   orientation, rotation\n";
+  }
+  for (int i = 0; i < s.points_size(); ++i) {
+    const auto& p = s.points(i);
+    std::cout << fmt::format(
+        "  {:>3}  {:10.4f}  {:10.4f}  {:10.4f}  {}  {:>7}  {:.4f}  {}, {}\n", i,
+        p.position_mm().x_mm(), p.position_mm().y_mm(), p.position_mm().z_mm(),
+        DirectionText(p.normal_x(), p.normal_y(), p.normal_z()), p.profile_sequence(), p.score(),
+        RecordOrientationWord(p.orientation()), RotationText(p));
+  }
+  if (s.has_last_look()) {
+    PrintSessionLook(s.name(), s.last_look());
+  } else {
+    std::cout << "look           none yet (cellctl session locate " << s.name() << ")\n";
+  }
+}
+
+void PrintRecordedPoint(const std::string& session, const v1::RecordPointResponse& r) {
+  const auto& p = r.point();
+  std::cout << "recorded       point " << r.point_count() << " of " << session << "\n"
+            << "position       " << PositionText(p.position_mm()) << "\n"
+            << "normal         " << DirectionText(p.normal_x(), p.normal_y(), p.normal_z())
+            << " (base)\n"
+            << fmt::format("profile        sequence {}, score {:.4f}\n", p.profile_sequence(),
+                           p.score())
+            << "orientation    " << RecordOrientationWord(p.orientation()) << ", rotated "
+            << RotationText(p) << " about its x, y, z\n";
+}
+
+void PrintAlignResult(const std::string& session, const v1::AlignSensorResult& r) {
+  std::cout << "tangent        " << DirectionText(r.tangent_x(), r.tangent_y(), r.tangent_z())
+            << " (base)\n"
+            << fmt::format("pass           {} looks found the feature, line RMS {:.4f} mm\n",
+                           r.points_used(), r.line_rms_mm())
+            << fmt::format(
+                   "turned         {:.3f} deg about the laser's y, {:.3f} deg about its z\n",
+                   r.rotation_y_deg(), r.rotation_z_deg())
+            << "ended at       " << PoseText(r.tool_pose()) << "\n";
+  PrintSessionLook(session, r.look());
 }
 
 void WritePath(std::ostream& out, const v1::Path& path, PathFormat format) {
@@ -827,6 +1041,114 @@ int Client::TeachFine(const v1::TeachFinePathRequest& request, bool detach) {
                                                  PrintFineResult(r);
                                                  return kExitOk;
                                                });
+}
+
+int Client::SessionCreate(const v1::CreateTeachingSessionRequest& request) {
+  return Call(*teaching_, &v1::TeachingService::Stub::CreateTeachingSession, request,
+              [](const v1::CreateTeachingSessionResponse& r) {
+                PrintTeachingSession(r.teaching_session());
+              });
+}
+
+int Client::SessionGet(const std::string& name) {
+  v1::GetTeachingSessionRequest request;
+  request.set_name(SessionName(name));
+  return Call(
+      *teaching_, &v1::TeachingService::Stub::GetTeachingSession, request,
+      [](const v1::GetTeachingSessionResponse& r) { PrintTeachingSession(r.teaching_session()); });
+}
+
+int Client::SessionDelete(const std::string& name) {
+  v1::DeleteTeachingSessionRequest request;
+  request.set_name(SessionName(name));
+  return Call(*teaching_, &v1::TeachingService::Stub::DeleteTeachingSession, request,
+              [&](const v1::DeleteTeachingSessionResponse&) {
+                std::cout << "deleted        " << request.name() << " (nothing stored)\n";
+              });
+}
+
+int Client::SessionLocate(const std::string& name, const std::string& png) {
+  v1::LocateInSessionRequest request;
+  request.set_name(SessionName(name));
+  return WithLease([&](const CommandLease& lease) {
+    v1::LocateInSessionResponse located;
+    {
+      grpc::ClientContext context;
+      // The look waits for the pose latched with its profile.
+      Deadline(context, kPoseWaitS);
+      lease.Attach(context);
+      if (const auto status = teaching_->LocateInSession(&context, request, &located);
+          !status.ok()) {
+        return Fail(status);
+      }
+    }
+    const v1::SessionLook& look = located.look();
+    if (options_.json) {
+      PrintJson(located);
+    } else {
+      PrintSessionLook(request.name(), look);
+    }
+    if (png.empty()) return kExitOk;
+    // The look does not carry its profile: the scanner's latest is it, as long as nobody took
+    // another since, which the lease held here prevents (unless it is a shared --lease-id).
+    v1::GetLatestProfileResponse latest;
+    grpc::Status read;
+    {
+      grpc::ClientContext context;
+      Deadline(context);
+      read = sensor_->GetLatestProfile(&context, {}, &latest);
+    }
+    std::string error;
+    if (!WriteSessionLookPng(png, request.name(), look, read.ok() ? &latest.profile() : nullptr,
+                             error)) {
+      return Complain(error, kExitServerError);
+    }
+    if (!read.ok()) {
+      std::cerr << "cellctl: wrote " << png << " without the profile: it could not be read\n";
+      return Fail(read);
+    }
+    if (!options_.json) {
+      std::cout << "wrote " << png << "  (" << kLocatePngWidthPx << "x" << kLocatePngHeightPx
+                << " px";
+      if (latest.profile().sequence() != look.profile_sequence()) {
+        std::cout << "; without the profile: the scanner's latest is "
+                  << latest.profile().sequence() << " now, not the look's "
+                  << look.profile_sequence();
+      }
+      std::cout << ")\n";
+    }
+    return kExitOk;
+  });
+}
+
+int Client::SessionChoose(const std::string& name, int candidate_index) {
+  v1::ChooseCandidateRequest request;
+  request.set_name(SessionName(name));
+  request.set_candidate_index(candidate_index);
+  return Call(
+      *teaching_, &v1::TeachingService::Stub::ChooseCandidate, request,
+      [&](const v1::ChooseCandidateResponse& r) { PrintSessionLook(request.name(), r.look()); });
+}
+
+int Client::SessionAlign(const v1::AlignSensorRequest& request) {
+  return RunProcedure<v1::AlignSensorResult>(*teaching_, &v1::TeachingService::Stub::AlignSensor,
+                                             request, false, [&](const v1::AlignSensorResult& r) {
+                                               PrintAlignResult(request.name(), r);
+                                               return kExitOk;
+                                             });
+}
+
+int Client::SessionRecord(const v1::RecordPointRequest& request) {
+  return Call(*teaching_, &v1::TeachingService::Stub::RecordPoint, request,
+              [&](const v1::RecordPointResponse& r) { PrintRecordedPoint(request.name(), r); });
+}
+
+int Client::SessionFinish(const v1::FinishTeachingSessionRequest& request) {
+  return Call(*teaching_, &v1::TeachingService::Stub::FinishTeachingSession, request,
+              [&](const v1::FinishTeachingSessionResponse& r) {
+                PrintPath(r.path());
+                std::cout << "finished       " << request.name() << " (ended)\n";
+              });
 }
 
 int Client::PathGet(const std::string& name) {

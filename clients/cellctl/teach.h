@@ -1,9 +1,10 @@
 #pragma once
 
-// The teaching vocabulary of cellctl's `model`, `teach` and `path` commands: the command line's
-// words for the enums, the text forms of edge models, locate results, teaching results and
-// paths, the terminal plot and the PNG of a located profile, and the export formats of a path.
-// The commands themselves are Client methods (client.h), defined in teach.cpp.
+// The teaching vocabulary of cellctl's `model`, `teach`, `session` and `path` commands: the
+// command line's words for the enums, the text forms of edge models, locate results, manual
+// teaching sessions, teaching results and paths, the terminal plot and the PNG of a located
+// profile, and the export formats of a path. The commands themselves are Client methods
+// (client.h), defined in teach.cpp.
 //
 // Frames and units: a profile and a located feature are in the laser plane (y across the line,
 // z along the laser, away from the sensor) [mm], orientations [deg]; a path's poses are
@@ -34,6 +35,13 @@ std::string PathKindWord(cell::v1::PathKind kind);
 std::string EdgeModelName(const std::string& name_or_id);
 /// "paths/{id}" from a resource name (returned as is) or a bare id.
 std::string PathName(const std::string& name_or_id);
+/// "teachingSessions/{id}" from a resource name (returned as is) or a bare id.
+std::string SessionName(const std::string& name_or_id);
+/// "feature" and "tool".
+std::optional<cell::v1::RecordOrientation> RecordOrientationFromWord(const std::string& word);
+/// The word for an orientation; "feature" for UNSPECIFIED (the server's default), the number for
+/// an unknown value.
+std::string RecordOrientationWord(cell::v1::RecordOrientation orientation);
 
 /// An edge model: name, type, shape figures (those of its type), where the feature was in the
 /// sample profile, the sample profile (when the message has it), what produced it and when.
@@ -76,6 +84,31 @@ inline constexpr int kLocatePngHeightPx = 720;
 bool WriteLocatePng(const std::string& path, const std::string& edge_model,
                     const cell::v1::Profile& profile, const cell::v1::LocateEdgeResponse& r,
                     const SearchWindow& window, std::string& error);
+
+/// Draws a manual session's look as WriteLocatePng draws a locate, over `profile`, the look's
+/// profile: the chosen candidate (when there is one) as the feature point, the other candidates
+/// numbered by their index (the one `session choose` takes), a caption naming `session`. A look
+/// does not carry its profile: when `profile` is null (it could not be read) or another one
+/// (its sequence is not the look's), the drawing has the candidates only and a note in the plot
+/// says why. Returns false with `error` set when it cannot encode or write the file.
+bool WriteSessionLookPng(const std::string& path, const std::string& session,
+                         const cell::v1::SessionLook& look, const cell::v1::Profile* profile,
+                         std::string& error);
+
+/// A session's look: the profile and status (the server's message), the tool pose latched with
+/// it, the laser's x, every candidate (index, laser-plane y and z, score, base-frame position and
+/// normal, in range or not; `*` the chosen one) and which is chosen, or how to choose one
+/// (naming `session`).
+void PrintSessionLook(const std::string& session, const cell::v1::SessionLook& look);
+/// A session: name, edge model, laser calibration, creation time, every recorded point and the
+/// last look.
+void PrintTeachingSession(const cell::v1::TeachingSession& s);
+/// A recorded point of `session`: its number, position, normal, profile, score, orientation and
+/// rotation.
+void PrintRecordedPoint(const std::string& session, const cell::v1::RecordPointResponse& r);
+/// An alignment: the tangent, the looks and the line's residual, the turns, the tool pose it
+/// ended at and the look there.
+void PrintAlignResult(const std::string& session, const cell::v1::AlignSensorResult& r);
 
 /// A path: name, kind, edge model, calibrations, what produced it, when, pose count, length,
 /// the bounding box of its positions and its first and last pose (when the message has them).

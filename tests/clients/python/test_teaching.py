@@ -867,3 +867,133 @@ def test_cellctl_teach_fine(server: ServerProcess, coarse: Taught) -> None:
         assert line in out, out
     bad = cellctl(server, "teach", "fine", "--coarse", coarse.name, "--mode", "sideways")
     assert bad.returncode == 2 and "not in" in bad.stderr, bad.stderr
+
+
+def test_cellctl_manual_session(server: ServerProcess, part: Part,
+                                fillet: "teaching_service_pb2.EdgeModel", laser_calibration: str,
+                                cell: CellClient, tmp_path: Path) -> None:
+    """An operator's manual session through cellctl alone: create, locate (its PNG decoded),
+    record, step the tool 10 mm along the laser's x (robot move), align, record, finish; the
+    stored path has the two points. A candidate the look does not have is refused with its
+    reason, bad usage before any call."""
+    started = time.monotonic()
+    look_at(cell, part, TEACH_START_INDEX)
+    name = "teachingSessions/by-cellctl"
+    created = cellctl(server, "session", "create", "--model", "fillet", "--id", "by-cellctl")
+    assert created.returncode == 0, (created.stdout, created.stderr)
+    for line in (f"session        {name}\n", "edge model     edgeModels/fillet\n",
+                 f"calibration    {laser_calibration}\n", "points         0\n",
+                 f"look           none yet (cellctl session locate {name})\n"):
+        assert line in created.stdout, created.stdout
+
+    png = tmp_path / "session.png"
+    located = cellctl(server, "session", "locate", "by-cellctl", "--png", str(png))
+    assert located.returncode == 0, (located.stdout, located.stderr)
+    look = cell.get_teaching_session("by-cellctl").last_look
+    assert look.status == FOUND and look.chosen_candidate == 0, look.message
+    best = look.candidates[0]
+    out = located.stdout
+    for line in (f"look           profile {look.profile_sequence}, FOUND\n",
+                 f"candidates     {len(look.candidates)}, best first (* chosen)\n",
+                 f"   0* y {best.candidate.y_mm:9.4f} mm  z {best.candidate.z_mm:9.4f} mm  "
+                 f"score {best.candidate.score:.4f}  base [{best.position_mm.x_mm:.4f}, "
+                 f"{best.position_mm.y_mm:.4f}, {best.position_mm.z_mm:.4f}] mm  normal (",
+                 "chosen         0\n", f"wrote {png}  (960x720 px)\n"):
+        assert line in out, out
+    assert "without the profile" not in out, out
+    width, height, rows = read_png(png)
+    assert (width, height) == PNG_SIZE
+    red = count_pixels(rows, (230, 0, 0))  # the chosen point's ring and normal
+    blue = count_pixels(rows, (0, 60, 200))  # the look's profile
+    print(f"[figure] session locate PNG: {red} red and {blue} blue pixels")
+    assert red > 100 and blue > 300, (red, blue)
+
+    chosen = cellctl(server, "session", "choose", name, "0")
+    assert chosen.returncode == 0 and "chosen         0\n" in chosen.stdout, chosen.stderr
+    bad = cellctl(server, "session", "choose", "by-cellctl", "9")
+    assert bad.returncode == 1, bad.stdout
+    assert bad.stderr.startswith(
+        f"cellctl: INVALID_ARGUMENT: candidate_index must be 0 to {len(look.candidates) - 1} "
+        "(the look's candidates), got 9"), bad.stderr
+    assert "(reason INVALID_ARGUMENT, field candidate_index)\n" in bad.stderr, bad.stderr
+
+    first = cellctl(server, "session", "record", "by-cellctl")
+    assert first.returncode == 0, first.stderr
+    for line in (f"recorded       point 1 of {name}\n",
+                 f"profile        sequence {look.profile_sequence}, score ",
+                 "orientation    feature, rotated (0.000, 0.000, 0.000) deg"):
+        assert line in first.stdout, first.stdout
+
+    # The operator moves the laser 10 mm on along the edge, then squares it to the edge.
+    tool = cell.get_robot_state().state.base_tool_pose
+    p, q = tool.position, tool.orientation
+    step = scale((look.laser_x_x, look.laser_x_y, look.laser_x_z), 10.0)
+    moved = cellctl(server, "robot", "move", "--linear", "--speed-mm-per-s", "20", "--pose",
+                    ",".join(repr(v) for v in (p.x_mm + step[0], p.y_mm + step[1],
+                                               p.z_mm + step[2], q.w, q.x, q.y, q.z)))
+    assert moved.returncode == 0, (moved.stdout, moved.stderr)
+    aligned = cellctl(server, "session", "align", "by-cellctl", "--half-length", "3")
+    assert aligned.returncode == 0, (aligned.stdout, aligned.stderr)
+    out = aligned.stdout
+    assert re.match(r"^.+ \d+%\n", out), out  # progress, a plain line per stage (not a terminal)
+    assert re.search(r"^operation      operations/\S+  align_sensor  \d+\.\d{3} s$", out, re.M), out
+    assert re.search(r"^tangent        \(-?\d\.\d{4}, -?\d\.\d{4}, -?\d\.\d{4}\) \(base\)$", out,
+                     re.M), out
+    assert re.search(r"^pass           [345] looks found the feature, line RMS \d\.\d{4} mm$",
+                     out, re.M), out
+    after = cell.get_teaching_session("by-cellctl").last_look
+    assert after.profile_sequence > look.profile_sequence and after.chosen_candidate >= 0
+    assert f"look           profile {after.profile_sequence}, " in out, out
+    assert f"chosen         {after.chosen_candidate}\n" in out, out
+
+    second = cellctl(server, "session", "record", "by-cellctl", "--orientation", "tool",
+                     "--rotation", "0", "0", "-5")
+    assert second.returncode == 0, second.stderr
+    assert f"recorded       point 2 of {name}\n" in second.stdout, second.stdout
+    assert "orientation    tool, rotated (0.000, 0.000, -5.000) deg" in second.stdout
+    got = cellctl(server, "session", "get", "by-cellctl")
+    assert got.returncode == 0, got.stderr
+    assert "points         2\n" in got.stdout, got.stdout
+    assert len(re.findall(r"^  +[01]  +-?\d+\.\d{4}  ", got.stdout, re.M)) == 2, got.stdout
+
+    finished = cellctl(server, "session", "finish", "by-cellctl", "--path-id", "manual-cellctl",
+                       "--name", "by cellctl")
+    assert finished.returncode == 0, (finished.stdout, finished.stderr)
+    for line in ('path           paths/manual-cellctl  "by cellctl"\n', "kind           coarse\n",
+                 "edge model     edgeModels/fillet\n", f"produced by    {name}\n",
+                 "poses          2\n", "first pose     [", "last pose      [",
+                 f"finished       {name} (ended)\n"):
+        assert line in finished.stdout, finished.stdout
+    path = cell.get_path("manual-cellctl")
+    assert path.kind == teaching_service_pb2.PATH_KIND_COARSE and len(path.feature_poses) == 2
+    gap = math.dist(xyz(path.feature_poses[0].position), xyz(path.feature_poses[1].position))
+    assert 8.0 < gap < 12.0, gap
+    assert distance_to_polyline(xyz(path.feature_poses[1].position), part.points) < 0.2
+    gone = cellctl(server, "session", "get", "by-cellctl")
+    assert gone.returncode == 1 and "(reason SESSION_NOT_FOUND, field name)" in gone.stderr, \
+        gone.stderr
+
+    # Abandoned: nothing stored. Bad usage exits 2 before any call; --direction reaches the
+    # server (which names the missing path).
+    cellctl(server, "session", "create", "--model", "fillet", "--id", "abandoned")
+    deleted = cellctl(server, "session", "delete", "abandoned")
+    assert deleted.returncode == 0, deleted.stderr
+    assert "deleted        teachingSessions/abandoned (nothing stored)\n" in deleted.stdout
+    with pytest.raises(CellError) as caught:
+        cell.get_teaching_session("abandoned")
+    assert caught.value.code == NOT_FOUND
+    for args, message in [
+            (["session", "record", "x", "--orientation", "sideways"], "not in"),
+            (["session", "record", "x", "--rotation", "1", "2"], "--rotation"),
+            (["session", "choose", "x", "first"], "index"),
+            (["session", "choose", "x"], "index is required"),
+            (["session", "create"], "--model is required"),
+            (["teach", "fine", "--coarse", "c1", "--direction", "y"], "not in")]:
+        usage = cellctl(server, *args)
+        assert usage.returncode == 2, (args, usage.stdout, usage.stderr)
+        assert message in usage.stderr, (args, usage.stderr)
+    minus = cellctl(server, "teach", "fine", "--coarse", "no-such-path", "--direction", "-x")
+    assert minus.returncode == 1 and minus.stderr.startswith("cellctl: NOT_FOUND: "), minus.stderr
+    took = time.monotonic() - started
+    print(f"[figure] cellctl manual session: {took:.1f} s wall time")
+    assert took < 30.0

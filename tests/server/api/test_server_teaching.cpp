@@ -1103,7 +1103,14 @@ TEST_F(AmbiguousSceneTest, AutomaticCoarseTeachingAsksTheOperatorAndFollowsTheCh
   std::uint64_t answered = 0;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(5);
   while (!cell_->operations().Get(id).done && std::chrono::steady_clock::now() < deadline) {
-    const TeachingSession session = cell_->GetTeachingSession(id);
+    TeachingSession session;
+    try {
+      session = cell_->GetTeachingSession(id);
+    } catch (const Error&) {
+      // Not started yet, or ended between the two calls (its session with it).
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      continue;
+    }
     if (session.last_look && session.last_look->chosen < 0 &&
         session.last_look->profile_sequence != answered) {
       ++asked;
