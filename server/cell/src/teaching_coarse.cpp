@@ -186,28 +186,66 @@ OperationSnapshot Cell::StartTeachCoarsePath(const CoarseTeachRequest& request,
         WaitCellTime(context, robot_settle_time(), "the first look");
 
         CoarseTeachResult result;
-        // Looks once: the point nearest to where the laser was put to see it, or nullopt.
+        // Looks at the feature in kLookProfiles profiles at stand-still and takes their mean.
+        // At stand-still they agree to a few micrometres; where they do not (the feature partly
+        // in view at its end, a profile spoilt by a reflection) the look shows no steady
+        // feature, and counts as one that found none. Per profile: the candidate nearest to where
+        // the laser was put to see it (or the operator's choice, asked once per look).
+        constexpr int kLookProfiles = 3;
+        constexpr double kAgreeMm = 0.03;
         const auto look = [&](std::string* why) -> std::optional<CoarsePathPoint> {
-          const ScanSample s = SnapshotWithPose(context);
-          teaching::LocateEdge(model.model, s.profile, settings, workspace, located);
-          const teaching::EdgeCandidate* c = teaching::NearestCandidate(located, sample);
-          if (request.ask_on_ambiguity && located.status == teaching::EdgeStatus::kAmbiguous) {
-            c = AskOperator(context, s, model, T_wrist_laser, located);
+          why->clear();
+          std::vector<CoarsePathPoint> found;
+          std::optional<Eigen::Vector2d> chosen_mm;
+          for (int k = 0; k < kLookProfiles; ++k) {
+            const ScanSample s = SnapshotWithPose(context);
+            teaching::LocateEdge(model.model, s.profile, settings, workspace, located);
+            const teaching::EdgeCandidate* c =
+                chosen_mm ? teaching::NearestCandidate(located, *chosen_mm, 10.0 * kAgreeMm)
+                          : teaching::NearestCandidate(located, sample);
+            if (!chosen_mm && request.ask_on_ambiguity &&
+                located.status == teaching::EdgeStatus::kAmbiguous) {
+              c = AskOperator(context, s, model, T_wrist_laser, located);
+              chosen_mm = c->point_mm;
+            }
+            if (c == nullptr) {
+              *why = fmt::format("profile {}: {} ({})", s.profile.sequence,
+                                 teaching::ToString(located.status), located.failure_message);
+              return std::nullopt;
+            }
+            CoarsePathPoint p;
+            p.profile_sequence = s.profile.sequence;
+            p.T_base_wrist = s.pose->T_base_wrist.ToIsometry();
+            const teaching::FeaturePoint f =
+                teaching::ToBase(p.T_base_wrist * T_wrist_laser, c->point_mm, c->orientation_rad);
+            p.position_mm = f.position_mm;
+            p.normal = f.normal;
+            p.score = c->score;
+            p.candidates = static_cast<int>(located.candidates.size());
+            found.push_back(p);
           }
-          if (c == nullptr) {
-            *why = fmt::format("profile {}: {} ({})", s.profile.sequence,
-                               teaching::ToString(located.status), located.failure_message);
+          CoarsePathPoint p = found.front();
+          Eigen::Vector3d position = Eigen::Vector3d::Zero();
+          Eigen::Vector3d normal = Eigen::Vector3d::Zero();
+          for (const CoarsePathPoint& q : found) {
+            position += q.position_mm;
+            normal += q.normal;
+            p.score = std::min(p.score, q.score);
+            p.candidates = std::max(p.candidates, q.candidates);
+          }
+          p.position_mm = position / static_cast<double>(found.size());
+          double spread = 0.0;
+          for (const CoarsePathPoint& q : found) {
+            spread = std::max(spread, (q.position_mm - p.position_mm).norm());
+          }
+          if (spread > kAgreeMm) {
+            *why = fmt::format(
+                "profiles {} to {} disagree: the feature is up to {:.3f} mm from their mean, more "
+                "than {:.3f} mm (partly in view, or a spoilt profile)",
+                found.front().profile_sequence, found.back().profile_sequence, spread, kAgreeMm);
             return std::nullopt;
           }
-          CoarsePathPoint p;
-          p.profile_sequence = s.profile.sequence;
-          p.T_base_wrist = s.pose->T_base_wrist.ToIsometry();
-          const teaching::FeaturePoint f =
-              teaching::ToBase(p.T_base_wrist * T_wrist_laser, c->point_mm, c->orientation_rad);
-          p.position_mm = f.position_mm;
-          p.normal = f.normal;
-          p.score = c->score;
-          p.candidates = static_cast<int>(located.candidates.size());
+          p.normal = normal.normalized();
           return p;
         };
 
