@@ -8,6 +8,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "cell_internal.h"
 #include "cellsrv/cell/cell.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/errors.h"
@@ -79,20 +80,19 @@ EdgeModelRecord Cell::CreateEdgeModel(const CreateEdgeModelRequest& request) {
       request.profile ? "a given profile" : fmt::format("profile {}", sample.sequence));
   storage::EdgeModel stored = WithDatabase([&](storage::Database& db) {
     storage::EdgeModelRepository models(db);
+    // A given id is checked by the repository (its reasons); an empty one is generated.
     record.id = request.edge_model_id;
     if (record.id.empty()) {
-      const std::string base = fmt::format(
-          "edge-{:%Y%m%d-%H%M%S}",
-          fmt::gmtime(std::chrono::system_clock::to_time_t(std::chrono::system_clock::now())));
-      record.id = base;
-      for (int n = 2;; ++n) {
+      const auto taken = [&](const std::string& id) {
         try {
-          models.Get(record.id);
+          models.Get(id);
+          return true;
         } catch (const storage::NotFoundError&) {
-          break;
+          return false;
         }
-        record.id = fmt::format("{}-{}", base, n);
-      }
+      };
+      record.id = internal::NewResourceId("edge", "", "edge_model_id", "edgeModels",
+                                          "EDGE_MODEL_EXISTS", "choose another id", taken);
     }
     if (record.display_name.empty()) record.display_name = record.id;
     return models.Create(record);

@@ -310,6 +310,37 @@ class CoarseTeachingTest : public TeachingTest {
     });
   }
 
+  // A laser calibration by the real procedure (ball matching), active afterwards.
+  void CalibrateLaser() {
+    const auto calibrating = cell_->StartCalibrateLaser({}, Command());
+    const auto calibrated = cell_->operations().WaitDone(
+        calibrating.id, std::chrono::steady_clock::now() + std::chrono::minutes(15));
+    ASSERT_FALSE(calibrated.error.has_value()) << calibrated.error->message;
+  }
+
+  // A coarse teach through the API to its end; its result (a failure is a test failure).
+  v1::TeachCoarsePathResult TeachCoarseToEnd(const v1::TeachCoarsePathRequest& request,
+                                             std::string* operation_name = nullptr) {
+    grpc::Status status;
+    const v1::Operation started = TeachCoarse(request, &status);
+    EXPECT_TRUE(status.ok()) << status.error_message();
+    const v1::Operation op = WaitDone(started.name());
+    EXPECT_TRUE(op.has_response()) << op.error().message();
+    v1::TeachCoarsePathResult result;
+    EXPECT_TRUE(op.response().UnpackTo(&result));
+    if (operation_name != nullptr) *operation_name = op.name();
+    return result;
+  }
+
+  // The positions of a coarse teach's points.
+  static std::vector<Eigen::Vector3d> Positions(const v1::TeachCoarsePathResult& result) {
+    std::vector<Eigen::Vector3d> out;
+    for (const auto& p : result.points()) {
+      out.emplace_back(p.position_mm().x_mm(), p.position_mm().y_mm(), p.position_mm().z_mm());
+    }
+    return out;
+  }
+
   v1::Operation TeachFine(const v1::TeachFinePathRequest& request, grpc::Status* status) {
     grpc::ClientContext context;
     Lease(context);
@@ -384,32 +415,18 @@ TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
   TeachCoarse(bad, &status);
   EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << status.error_message();
 
-  const auto calibrating = cell_->StartCalibrateLaser({}, Command());
-  const auto calibrated = cell_->operations().WaitDone(
-      calibrating.id, std::chrono::steady_clock::now() + std::chrono::minutes(15));
-  ASSERT_FALSE(calibrated.error.has_value()) << calibrated.error->message;
+  CalibrateLaser();
+  if (HasFatalFailure()) return;
   LookAt(start);  // back to the start, where the teach begins
 
   request.set_edge_model("edgeModels/fillet");
   request.set_path_id("edge-coarse");
-  const v1::Operation started = TeachCoarse(request, &status);
-  ASSERT_TRUE(status.ok()) << status.error_message();
-  const v1::Operation op = WaitDone(started.name());
-  ASSERT_TRUE(op.has_response()) << op.error().message();
-  v1::TeachCoarsePathResult result;
-  ASSERT_TRUE(op.response().UnpackTo(&result));
-
-  double worst = 0.0;
-  double sum = 0.0;
+  std::string operation_name;
+  const v1::TeachCoarsePathResult result = TeachCoarseToEnd(request, &operation_name);
+  ASSERT_GT(result.points_size(), 0);
+  const auto [rms, worst] = DeviationFrom(Positions(result), feature_);
   int ambiguous = 0;
-  for (const auto& p : result.points()) {
-    const double d = DistanceToFeature(
-        Eigen::Vector3d(p.position_mm().x_mm(), p.position_mm().y_mm(), p.position_mm().z_mm()));
-    worst = std::max(worst, d);
-    sum += d * d;
-    ambiguous += p.candidates() > 1 ? 1 : 0;
-  }
-  const double rms = std::sqrt(sum / std::max(1, result.points_size()));
+  for (const auto& p : result.points()) ambiguous += p.candidates() > 1 ? 1 : 0;
   const double cell_s = Seconds(result.cell_time());
   // Where along the edge the last point is.
   const auto& last = result.points(result.points_size() - 1).position_mm();
@@ -442,7 +459,7 @@ TEST_F(CoarseTeachingTest, FollowsTheWholeEdgeThroughTheBendAndStopsAtItsEnd) {
   EXPECT_EQ(got.path().feature_poses_size(), result.points_size());
   EXPECT_EQ(got.path().edge_model(), "edgeModels/fillet");
   EXPECT_EQ(got.path().calibrations_size(), 1);
-  EXPECT_EQ(got.path().produced_by(), op.name());
+  EXPECT_EQ(got.path().produced_by(), operation_name);
 
   // Fine teaching along it at 10 mm/s: every pose of the fine path against the true curve.
   v1::TeachFinePathRequest fine_request;
@@ -799,31 +816,16 @@ TEST_F(MeshTeachingTest, ASharpEdgeOfAnStlPartIsTaughtCoarseAndFineOnItsTrueEdge
     const grpc::Status s = teaching_stub_->CreateEdgeModel(&context, create, &created);
     ASSERT_TRUE(s.ok()) << s.error_message();
   }
-  const auto calibrating = cell_->StartCalibrateLaser({}, Command());
-  const auto calibrated = cell_->operations().WaitDone(
-      calibrating.id, std::chrono::steady_clock::now() + std::chrono::minutes(15));
-  ASSERT_FALSE(calibrated.error.has_value()) << calibrated.error->message;
+  CalibrateLaser();
+  if (HasFatalFailure()) return;
   LookAtFeature(feature_[start], n, (feature_[start + 5] - feature_[start - 5]).normalized());
 
-  grpc::Status status;
   v1::TeachCoarsePathRequest request;
   request.set_edge_model("edgeModels/corner");
   request.set_path_id("mesh-coarse");
-  const v1::Operation started = TeachCoarse(request, &status);
-  ASSERT_TRUE(status.ok()) << status.error_message();
-  const v1::Operation op = WaitDone(started.name());
-  ASSERT_TRUE(op.has_response()) << op.error().message();
-  v1::TeachCoarsePathResult coarse;
-  ASSERT_TRUE(op.response().UnpackTo(&coarse));
-  double worst = 0.0;
-  double sum = 0.0;
-  for (const auto& p : coarse.points()) {
-    const double d = DistanceToFeature(
-        Eigen::Vector3d(p.position_mm().x_mm(), p.position_mm().y_mm(), p.position_mm().z_mm()));
-    worst = std::max(worst, d);
-    sum += d * d;
-  }
-  const double rms = std::sqrt(sum / std::max(1, coarse.points_size()));
+  const v1::TeachCoarsePathResult coarse = TeachCoarseToEnd(request);
+  ASSERT_GT(coarse.points_size(), 0);
+  const auto [rms, worst] = DeviationFrom(Positions(coarse), feature_);
 
   v1::TeachFinePathRequest fine_request;
   fine_request.set_coarse_path("paths/mesh-coarse");
