@@ -31,10 +31,15 @@ if(CELL_BUILD_TESTS)
 endif()
 if(CELL_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
-  # PCL is only the reference that bench_sphere_fit measures the sphere fit against. Its
-  # segmentation needs features, which would look for VTK (whose CMake config wants MPI and Qt);
-  # the benchmark uses no VTK code, so VTK is not looked for.
+  # PCL and Open3D are only the peers the benchmarks measure ours against (bench_sphere_fit,
+  # bench_icp). PCL's segmentation needs features, which would look for VTK (whose CMake config
+  # wants MPI and Qt); the benchmarks use no VTK code, so VTK is not looked for.
   set(CMAKE_DISABLE_FIND_PACKAGE_VTK TRUE)
-  find_package(PCL 1.13 REQUIRED COMPONENTS common sample_consensus segmentation)
+  find_package(PCL 1.13 REQUIRED COMPONENTS common sample_consensus segmentation registration)
   unset(CMAKE_DISABLE_FIND_PACKAGE_VTK)
+  # Open3D's version file accepts only its exact version; Debian 12 has 0.16.1.
+  find_package(Open3D REQUIRED)
+  if(Open3D_VERSION VERSION_LESS 0.16 OR NOT Open3D_VERSION VERSION_LESS 0.17)
+    message(FATAL_ERROR "bench_icp measures against Open3D 0.16, found ${Open3D_VERSION}")
+  endif()
 endif()

@@ -21,6 +21,8 @@ packages=(
   libjsoncpp-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  # the peers bench_icp measures the registration against (PCL is above)
+  libopen3d-dev
   # Python client
   python3 python3-grpcio python3-protobuf python3-pytest
   # lint

@@ -2,8 +2,9 @@
 # areas to the reference part's, pure functions with a Settings and a Result struct, no devices,
 # threads, storage or gRPC.
 add_library(cellsrv_localisation STATIC
-  src/icp.cpp)
+  src/icp.cpp
+  src/scan_cloud.cpp)
 cell_project_target(cellsrv_localisation)
 target_include_directories(cellsrv_localisation
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")
-target_link_libraries(cellsrv_localisation PUBLIC Eigen3::Eigen)
+target_link_libraries(cellsrv_localisation PUBLIC Eigen3::Eigen PRIVATE fmt::fmt)

@@ -216,9 +216,11 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
   IcpResult result;
   result.T_reference_moving = T_initial;
   if (moving.points.size() != moving.normals.size() ||
-      reference.points.size() != reference.normals.size() || moving.points.empty() ||
-      reference.points.empty()) {
-    result.failure_message = "clouds must be non-empty with a normal per point";
+      reference.points.size() != reference.normals.size() ||
+      (!reference.boundary.empty() && reference.boundary.size() != reference.points.size()) ||
+      moving.points.empty() || reference.points.empty()) {
+    result.failure_message =
+        "clouds must be non-empty with a normal per point (and a boundary flag per point, if any)";
     return result;
   }
   // Two stages: a small normal-space sample converges from the coarse pose, then a large one
@@ -233,9 +235,11 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
   for (std::uint32_t i : first) radius2 += (moving.points[i] - centroid).squaredNorm();
   const double radius = std::max(1.0, std::sqrt(radius2 / static_cast<double>(first.size())));
 
-  // The search reach shrinks with the pairs' spread: wide at the start (the coarse pose's error),
-  // a few sigmas once converging.
-  double reach = settings.max_pair_distance_mm;
+  // The scale of the pairs' distances anneals: wide at the start (the coarse pose's error), a few
+  // sigmas once converging. The search reaches at least min_pair_reach_mm, beyond the scans'
+  // spacing: a pair's Euclidean distance also holds how far apart the two scans sampled the
+  // surface, which the point-to-plane distance does not.
+  double anneal = settings.max_pair_distance_mm;
   struct Pair {
     Eigen::Vector3d p;  // moving point, in the reference frame
     Eigen::Vector3d q;  // reference point
@@ -247,7 +251,8 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
   std::vector<double> sorted;
   Eigen::Matrix<double, 6, 6> A;
   std::vector<std::uint32_t> sample = first;
-  for (int stage = 0; stage < 2; ++stage) {
+  // Stage 2 polishes with the exact index what the table (nearest to a cell's centre) left.
+  for (int stage = 0; stage < 3; ++stage) {
     if (stage == 1) {
       if (settings.refine_samples <= settings.samples) break;
       // Uniform now: every region in proportion to its points, which is what the precision
@@ -255,8 +260,14 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
       sample = UniformSample(moving.points.size(), settings.refine_samples, settings.seed + 1);
     }
     pairs.reserve(sample.size());
-    const int max_iterations = stage == 0 ? settings.max_iterations : settings.refine_iterations;
+    const int max_iterations = stage == 0   ? settings.max_iterations
+                               : stage == 1 ? settings.refine_iterations
+                                            : settings.polish_iterations;
     bool stage_converged = false;
+    Eigen::Matrix<double, 6, 1> previous_step = Eigen::Matrix<double, 6, 1>::Zero();
+    // With nearest-point pairs the steps do not shrink below about one standard error: pairs
+    // switch and the estimate wanders by that much. The first stage only has to come near.
+    const double step_sigmas = stage == 0 ? settings.first_step_sigmas : settings.step_sigmas;
     for (int it = 0; it < max_iterations; ++it) {
       ++result.iterations;
       // The linearisation is about the sample's centroid as it lies now.
@@ -267,7 +278,8 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
         // Close in, one lookup in the table; further out, the exact search.
         double d2 = 0.0;
         int j = -1;
-        if (reach <= indexed.grid().band_mm()) {
+        const double reach = std::max(anneal, settings.min_pair_reach_mm);
+        if (stage < 2 && reach <= indexed.grid().band_mm()) {
           j = indexed.grid().Nearest(p);
           if (j < 0) continue;
           d2 = (reference.points[static_cast<std::size_t>(j)] - p).squaredNorm();
@@ -275,6 +287,9 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
         } else {
           j = indexed.index().Nearest(p, reach, &d2);
           if (j < 0) continue;
+        }
+        if (!reference.boundary.empty() && reference.boundary[static_cast<std::size_t>(j)] != 0) {
+          continue;
         }
         const Eigen::Vector3d n_moved = result.T_reference_moving.linear() * moving.normals[i];
         const Eigen::Vector3d& n = reference.normals[static_cast<std::size_t>(j)];
@@ -299,9 +314,9 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
                        sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2),
                        sorted.end());
       const double sigma = std::max(settings.min_sigma_mm, 1.4826 * sorted[sorted.size() / 2]);
-      // Tukey's c shrinks with the reach: not to the pairs' sigma at once, or the areas the coarse
-      // pose has furthest off (the far ends of the lever) would all be outliers at the start.
-      const double c = std::max(settings.tukey_sigmas * sigma, reach);
+      // Tukey's c anneals: not to the pairs' sigma at once, or the areas the coarse pose has
+      // furthest off (the far ends of the lever) would all be outliers at the start.
+      const double c = std::max(settings.tukey_sigmas * sigma, anneal);
       A.setZero();
       Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
       double sum_w = 0.0, sum_wr2 = 0.0;
@@ -337,8 +352,20 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
       }
       const Eigen::Matrix<double, 6, 1> x = eigen.eigenvectors() * y;
       result.conditioning = lambda;
-      const Eigen::Vector3d omega = x.head<3>() / radius;
-      const Eigen::Vector3d t = x.tail<3>();
+      // Where nearest-point pairs make the pose creep (steps in one direction, each a fraction
+      // of the last), the rest of the way is the geometric series of the steps: taken at once
+      // (Besl and McKay's extrapolation), capped.
+      Eigen::Matrix<double, 6, 1> jump = x;
+      const double x_norm = x.norm();
+      const double previous_norm = previous_step.norm();
+      if (it > 0 && x_norm > 0.0 && previous_norm > 0.0 &&
+          x.dot(previous_step) > settings.extrapolate_cosine * x_norm * previous_norm) {
+        const double ratio = x_norm / previous_norm;
+        if (ratio < 1.0) jump *= 1.0 + std::min(settings.max_extrapolation, ratio / (1.0 - ratio));
+      }
+      previous_step = x;
+      const Eigen::Vector3d omega = jump.head<3>() / radius;
+      const Eigen::Vector3d t = jump.tail<3>();
       // The increment rotates about the centroid (moved): T <- (Tc * R * Tc^-1 + t) * T.
       Eigen::Isometry3d step = Eigen::Isometry3d::Identity();
       const double angle = omega.norm();
@@ -347,14 +374,20 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
       result.T_reference_moving = step * result.T_reference_moving;
       result.rms_mm = std::sqrt(sum_wr2 / sum_w);
       result.inlier_fraction = static_cast<double>(inliers) / static_cast<double>(sample.size());
-      reach = std::max(settings.tukey_sigmas * sigma, 0.6 * reach);
-      if (t.norm() < settings.translation_eps_mm && angle < settings.rotation_eps_rad) {
+      anneal = std::max(settings.tukey_sigmas * sigma, 0.6 * anneal);
+      // Converged when the step is tiny, or small against its own uncertainty: it moves the
+      // pairs' distances, together, by less than `step_sigmas` of their noise (x' A x is the
+      // sum of the weighted squared changes; sigma^2 of the noise makes that one standard error).
+      const double moved2 = x.dot(A * x);
+      if ((t.norm() < settings.translation_eps_mm && angle < settings.rotation_eps_rad) ||
+          moved2 < step_sigmas * step_sigmas * sigma * sigma) {
         stage_converged = true;
         break;
       }
     }
-    result.converged = stage_converged;
-    if (!stage_converged) break;
+    // The polish need not settle as tightly: it starts where the refinement converged.
+    if (stage < 2) result.converged = stage_converged;
+    if (!result.converged) break;
   }
   result.degenerate = result.conditioning(0) < settings.degeneracy_ratio * result.conditioning(5);
   if (!result.converged) result.failure_message = "did not converge in the iterations allowed";

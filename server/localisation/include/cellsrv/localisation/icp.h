@@ -17,10 +17,16 @@
 
 namespace cellsrv::localisation {
 
-/// Points with unit normals (same length).
+/// Points with unit normals (same length), and optionally which points lie on the scan's boundary
+/// (empty, or one flag per point).
 struct OrientedCloud {
   std::vector<Eigen::Vector3d> points;
   std::vector<Eigen::Vector3d> normals;
+  /// 1 where the point lies on the boundary of what was scanned (the first or last rows of a
+  /// sweep, next to a dropout or the end of the line). A pair with such a reference point is
+  /// rejected: where two scans overlap only in part, the points of one beyond the other's edge
+  /// pair with that edge and drag the pose along (Turk and Levoy's boundary rejection).
+  std::vector<std::uint8_t> boundary;
 };
 
 /// A uniform voxel hash over a cloud, for exact nearest neighbours. Built once per reference;
@@ -88,8 +94,8 @@ class IndexedReference {
  public:
   /// `voxel_mm` of the exact index (a few point spacings); `cell_mm` and `band_mm` of the table
   /// (about the point spacing, and the reach the refinement needs).
-  explicit IndexedReference(OrientedCloud cloud, double voxel_mm = 0.6, double cell_mm = 0.1,
-                            double band_mm = 0.3);
+  explicit IndexedReference(OrientedCloud cloud, double voxel_mm = 0.6, double cell_mm = 0.15,
+                            double band_mm = 0.6);
   IndexedReference(const IndexedReference&) = delete;
   IndexedReference& operator=(const IndexedReference&) = delete;
 
@@ -110,9 +116,13 @@ struct IcpSettings {
   /// The refinement once the first stage converged: a larger uniform sample (the precision
   /// grows with the pairs, in proportion to the area scanned).
   int refine_samples = 30000;
-  int refine_iterations = 10;
+  int refine_iterations = 15;
+  /// Then with the exact index, the same sample: iterations at most.
+  int polish_iterations = 2;
   /// The farthest a pair may be at the start [mm]: about the coarse pose's error.
   double max_pair_distance_mm = 4.0;
+  /// The least the search reaches [mm]: more than the scans' spacing (rows and points).
+  double min_pair_reach_mm = 0.5;
   /// Of the pairs, by distance, each iteration of the refinement (not before: far off, the worst
   /// pairs are the areas at the end of the lever, the ones that correct the rotation).
   double reject_worst_fraction = 0.1;
@@ -123,6 +133,15 @@ struct IcpSettings {
   /// Converged when an iteration moves by less than this [mm] and [rad].
   double translation_eps_mm = 1e-4;
   double rotation_eps_rad = 1e-6;
+  /// Or when the step is below this many of its own standard errors (from the normal matrix and
+  /// the pairs' sigma): with nearest-point pairs the steps wander at about one standard error
+  /// once converged, as pairs switch. In the first stage, and after it.
+  double first_step_sigmas = 2.0;
+  /// Extrapolation of creeping steps: when a step points within this cosine of the last, the
+  /// rest of their geometric series is added, at most max_extrapolation steps more.
+  double extrapolate_cosine = 0.9;
+  double max_extrapolation = 10.0;
+  double step_sigmas = 1.0;
   /// A direction of the 6x6 normal matrix weaker than this fraction of the strongest (in units
   /// where rotations are scaled by the cloud's radius) is unconstrained.
   double degeneracy_ratio = 1e-3;
