@@ -411,7 +411,9 @@ def test_cellctl_state_shows_the_device_holds_and_the_lease(
     start = list(cell.get_robot_state().state.joint_positions_deg)
     far = [q + (30.0 if i == 0 else 0.0) for i, q in enumerate(start)]
     with cell.lease("e2e-python"):
-        op = cell.move_to(joints_deg=far, speed_fraction=0.05)
+        # Slow enough to be still moving when cellctl, started only now, asks (seconds on a
+        # loaded machine); stopped right after.
+        op = cell.move_to(joints_deg=far, speed_fraction=0.01)
         state = cellctl("--address", cell_server.address, "state")
         cell.stop()
         cell.wait_operation(op.name, timeout_s=30)
