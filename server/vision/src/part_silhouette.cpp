@@ -104,12 +104,11 @@ const char* ToString(SilhouetteFailure failure) {
 }
 
 SilhouetteFailure SeenOutline(const cv::Mat& image, const cv::Mat& background,
-                              const OverheadCameraModel& camera, double plane_height_mm,
                               const SilhouetteSettings& settings,
-                              std::vector<Eigen::Vector2d>* outline_base_mm, int* regions,
+                              std::vector<cv::Point>* outline_px, int* regions,
                               std::string* message) {
   *regions = 0;
-  outline_base_mm->clear();
+  outline_px->clear();
   if (image.empty() || image.type() != CV_8UC1 || background.size() != image.size() ||
       background.type() != image.type()) {
     *message = "the image and the background must be non-empty CV_8UC1 images of one size";
@@ -167,28 +166,39 @@ SilhouetteFailure SeenOutline(const cv::Mat& image, const cv::Mat& background,
   const auto outer =
       std::max_element(contours.begin(), contours.end(),
                        [](const auto& a, const auto& b) { return a.size() < b.size(); });
-  for (const cv::Point& px : *outer) {
-    const auto p = camera.PixelToPlane(Eigen::Vector2d(px.x, px.y), plane_height_mm);
-    if (p) outline_base_mm->emplace_back(p->x(), p->y());
-  }
-  if (outline_base_mm->size() < 16) {
-    *message = "the part's outline does not map onto the plane";
-    return SilhouetteFailure::kInvalidInput;
-  }
+  *outline_px = std::move(*outer);
   return SilhouetteFailure::kNone;
+}
+
+std::vector<Eigen::Vector2d> OutlineOnPlane(const std::vector<cv::Point>& outline_px,
+                                            const OverheadCameraModel& camera,
+                                            double plane_height_mm) {
+  std::vector<Eigen::Vector2d> out;
+  out.reserve(outline_px.size());
+  for (const cv::Point& px : outline_px) {
+    const auto p = camera.PixelToPlane(Eigen::Vector2d(px.x, px.y), plane_height_mm);
+    if (p) out.emplace_back(p->x(), p->y());
+  }
+  return out;
 }
 
 PartSilhouette LearnSilhouette(const cv::Mat& image, const cv::Mat& background,
                                const OverheadCameraModel& camera, double plane_height_mm,
                                const Eigen::Vector2d& xy_mm, double yaw_rad,
                                const SilhouetteSettings& settings) {
-  std::vector<Eigen::Vector2d> outline;
+  std::vector<cv::Point> outline_px;
   int regions = 0;
   std::string message;
-  const SilhouetteFailure failure = SeenOutline(image, background, camera, plane_height_mm,
-                                                settings, &outline, &regions, &message);
+  const SilhouetteFailure failure =
+      SeenOutline(image, background, settings, &outline_px, &regions, &message);
   if (failure != SilhouetteFailure::kNone) {
     throw std::invalid_argument("the reference silhouette: " + message);
+  }
+  const std::vector<Eigen::Vector2d> outline = OutlineOnPlane(outline_px, camera, plane_height_mm);
+  if (outline.size() < 16) {
+    throw std::invalid_argument(
+        "the reference silhouette: its outline does not map onto the "
+        "plane");
   }
   PartSilhouette s;
   s.plane_height_mm = plane_height_mm;
@@ -208,10 +218,17 @@ SilhouetteLocateResult LocateSilhouette(const cv::Mat& image, const cv::Mat& bac
     result.message = "the reference silhouette has no outline";
     return result;
   }
-  std::vector<Eigen::Vector2d> top;
-  result.failure = SeenOutline(image, background, camera, reference.plane_height_mm, settings, &top,
-                               &result.regions, &result.message);
+  std::vector<cv::Point> outline_px;
+  result.failure =
+      SeenOutline(image, background, settings, &outline_px, &result.regions, &result.message);
   if (!result.ok()) return result;
+  const std::vector<Eigen::Vector2d> top =
+      OutlineOnPlane(outline_px, camera, reference.plane_height_mm);
+  if (top.size() < 16) {
+    result.failure = SilhouetteFailure::kInvalidInput;
+    result.message = "the part's outline does not map onto the plane";
+    return result;
+  }
   double seen_area = 0.0;
   Eigen::Vector2d seen_centroid;
   PolygonCentroid(top, &seen_area, &seen_centroid);
@@ -219,11 +236,8 @@ SilhouetteLocateResult LocateSilhouette(const cv::Mat& image, const cv::Mat& bac
   // edge: the outline is mapped onto the table too, and each reference point pairs with the
   // nearer of the two (the wrong one is off by the height times the distance from the axis
   // over the camera's height).
-  std::vector<Eigen::Vector2d> foot;
-  int foot_regions = 0;
-  std::string foot_message;
-  SeenOutline(image, background, camera, camera.table_height_mm, settings, &foot, &foot_regions,
-              &foot_message);
+  const std::vector<Eigen::Vector2d> foot =
+      OutlineOnPlane(outline_px, camera, camera.table_height_mm);
   std::vector<Eigen::Vector2d> seen = top;
   seen.insert(seen.end(), foot.begin(), foot.end());
   const OutlineDistance field(seen);

@@ -73,6 +73,14 @@ void Draw(cv::Mat& image, const OverheadCameraModel& camera,
                shift);
 }
 
+// The reference silhouette of `outline`, learned at (450, 0), yaw 0 (under the camera).
+PartSilhouette Learned(const OverheadCameraModel& camera, const cv::Mat& background,
+                       const std::vector<Eigen::Vector2d>& outline) {
+  cv::Mat image = background.clone();
+  Draw(image, camera, outline, {450.0, 0.0}, 0.0);
+  return LearnSilhouette(image, background, camera, kHeightMm, {450.0, 0.0}, 0.0);
+}
+
 double AngleDeg(double a) {
   a = std::remainder(a, 2.0 * kPi);
   return std::abs(a) * 180.0 / kPi;
@@ -81,10 +89,7 @@ double AngleDeg(double a) {
 TEST(PartSilhouette, FiftyPlacementsAtAnyRotationWithinAMillimetreAndADegree) {
   const OverheadCameraModel camera = Camera();
   const cv::Mat background = Background(1);
-  cv::Mat reference_image = background.clone();
-  Draw(reference_image, camera, LShape(), {450.0, 0.0}, 0.0);
-  const PartSilhouette reference =
-      LearnSilhouette(reference_image, background, camera, kHeightMm, {450.0, 0.0}, 0.0);
+  const PartSilhouette reference = Learned(camera, background, LShape());
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> ux(360.0, 540.0), uy(-90.0, 90.0), uyaw(-kPi, kPi);
   double worst_mm = 0.0, worst_deg = 0.0;
@@ -108,10 +113,7 @@ TEST(PartSilhouette, FiftyPlacementsAtAnyRotationWithinAMillimetreAndADegree) {
 TEST(PartSilhouette, NoPartTwoPartsAndAnotherPartAreRefused) {
   const OverheadCameraModel camera = Camera();
   const cv::Mat background = Background(1);
-  cv::Mat reference_image = background.clone();
-  Draw(reference_image, camera, LShape(), {450.0, 0.0}, 0.0);
-  const PartSilhouette reference =
-      LearnSilhouette(reference_image, background, camera, kHeightMm, {450.0, 0.0}, 0.0);
+  const PartSilhouette reference = Learned(camera, background, LShape());
   SilhouetteLocateResult r = LocateSilhouette(Background(2), background, camera, reference);
   EXPECT_EQ(r.failure, SilhouetteFailure::kNoPart) << r.message;
   cv::Mat two = Background(3);
@@ -129,10 +131,7 @@ TEST(PartSilhouette, NoPartTwoPartsAndAnotherPartAreRefused) {
 TEST(PartSilhouette, ASymmetricPartIsFlaggedWithItsOtherOrientation) {
   const OverheadCameraModel camera = Camera();
   const cv::Mat background = Background(1);
-  cv::Mat reference_image = background.clone();
-  Draw(reference_image, camera, Rectangle(), {450.0, 0.0}, 0.0);
-  const PartSilhouette reference =
-      LearnSilhouette(reference_image, background, camera, kHeightMm, {450.0, 0.0}, 0.0);
+  const PartSilhouette reference = Learned(camera, background, Rectangle());
   cv::Mat image = Background(5);
   Draw(image, camera, Rectangle(), {470.0, -30.0}, 1.0);
   const SilhouetteLocateResult r = LocateSilhouette(image, background, camera, reference);

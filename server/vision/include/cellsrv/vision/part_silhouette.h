@@ -62,13 +62,17 @@ struct SilhouetteLocateResult {
   std::string message;
 };
 
-/// The outline (base x, y on the plane z = plane_height_mm) of the one part in view, or the
+/// The outline pixels of the one part in view (what differs from the background), or the
 /// failure. `regions` gets the count of part-sized regions.
 SilhouetteFailure SeenOutline(const cv::Mat& image, const cv::Mat& background,
-                              const OverheadCameraModel& camera, double plane_height_mm,
                               const SilhouetteSettings& settings,
-                              std::vector<Eigen::Vector2d>* outline_base_mm, int* regions,
+                              std::vector<cv::Point>* outline_px, int* regions,
                               std::string* message);
+/// The outline pixels on the plane z = plane_height_mm (base x, y) through the camera's model;
+/// pixels whose ray does not meet it are left out.
+std::vector<Eigen::Vector2d> OutlineOnPlane(const std::vector<cv::Point>& outline_px,
+                                            const OverheadCameraModel& camera,
+                                            double plane_height_mm);
 
 /// Learns the reference silhouette from an image of the reference part at a known pose (x, y and
 /// yaw of its frame in base). Throws std::invalid_argument with the failure's message.
