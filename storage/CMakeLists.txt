@@ -6,6 +6,7 @@ add_library(cellsrv_storage
   src/database.cpp
   src/edge_model_repository.cpp
   src/errors.cpp
+  src/localisation_repository.cpp
   src/migrations.cpp
   src/path_repository.cpp
   src/pose_codec.cpp

@@ -10,6 +10,7 @@ add_library(cellsrv_cell STATIC
   src/cell.cpp
   src/errors.cpp
   src/lease.cpp
+  src/localisation.cpp
   src/motion.cpp
   src/operations.cpp
   src/paired_scans.cpp
@@ -22,5 +23,5 @@ target_include_directories(cellsrv_cell
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
   PRIVATE "${CMAKE_CURRENT_BINARY_DIR}/generated")
 target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers cellsrv_calibration
-  cellsrv_teaching cellsrv_vision Threads::Threads
+  cellsrv_teaching cellsrv_vision cellsrv_localisation Threads::Threads
   PRIVATE spdlog::spdlog fmt::fmt)

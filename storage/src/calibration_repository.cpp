@@ -473,6 +473,10 @@ void CalibrationRepository::Delete(const std::string& id) {
                                   "SELECT reference_part_id FROM reference_part_calibrations "
                                   "WHERE calibration_id = ? LIMIT 1",
                                   id, name, "referenceParts");
+    internal::RequireUnreferenced(
+        connection,
+        "SELECT localisation_id FROM localisation_calibrations WHERE calibration_id = ? LIMIT 1",
+        id, name, "localisations");
     {
       // The report's rows go with it (ON DELETE CASCADE).
       StatementUse del = connection.Use("DELETE FROM calibrations WHERE id = ?");

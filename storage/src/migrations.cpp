@@ -228,10 +228,76 @@ BEGIN
 END;
 )sql";
 
+// Part localisation. A reference part records its part frame as taught (T_base_part: the sample
+// part's frame in the robot base frame); parts stored before this migration read back with the
+// identity. A localisation is one fine localisation of a new part against a reference part:
+// the pose found, the coarse pose it started from, its quality figures and the scans it used.
+// Like calibrations, localisations are immutable; a run names the localisation whose pose it
+// was moved by (NULL for runs stored before this migration or moved by a given pose).
+constexpr const char* kSchemaV4 = R"sql(
+ALTER TABLE reference_parts ADD COLUMN x_mm REAL NOT NULL DEFAULT 0;
+ALTER TABLE reference_parts ADD COLUMN y_mm REAL NOT NULL DEFAULT 0;
+ALTER TABLE reference_parts ADD COLUMN z_mm REAL NOT NULL DEFAULT 0;
+ALTER TABLE reference_parts ADD COLUMN qw REAL NOT NULL DEFAULT 1;
+ALTER TABLE reference_parts ADD COLUMN qx REAL NOT NULL DEFAULT 0;
+ALTER TABLE reference_parts ADD COLUMN qy REAL NOT NULL DEFAULT 0;
+ALTER TABLE reference_parts ADD COLUMN qz REAL NOT NULL DEFAULT 0;
+
+CREATE TABLE localisations (
+  id TEXT PRIMARY KEY NOT NULL,
+  reference_part_id TEXT NOT NULL REFERENCES reference_parts (id),
+  -- T_base_part: the pose found for the new part's frame.
+  x_mm REAL NOT NULL, y_mm REAL NOT NULL, z_mm REAL NOT NULL,
+  qw REAL NOT NULL, qx REAL NOT NULL, qy REAL NOT NULL, qz REAL NOT NULL,
+  -- coarse_T_base_part: where the fine localisation started.
+  coarse_x_mm REAL NOT NULL, coarse_y_mm REAL NOT NULL, coarse_z_mm REAL NOT NULL,
+  coarse_qw REAL NOT NULL, coarse_qx REAL NOT NULL, coarse_qy REAL NOT NULL,
+  coarse_qz REAL NOT NULL,
+  coarse_source TEXT NOT NULL CHECK (coarse_source IN ('overhead_camera', 'given')),
+  rms_mm REAL NOT NULL CHECK (rms_mm >= 0),
+  inlier_fraction REAL NOT NULL CHECK (inlier_fraction >= 0 AND inlier_fraction <= 1),
+  iterations INTEGER NOT NULL CHECK (iterations >= 0),
+  converged INTEGER NOT NULL CHECK (converged IN (0, 1)),
+  degenerate INTEGER NOT NULL CHECK (degenerate IN (0, 1)),
+  -- Smallest over largest eigenvalue of the registration's normal matrix.
+  condition REAL NOT NULL CHECK (condition >= 0),
+  -- How far the fine pose moved from the coarse one.
+  translation_correction_mm REAL NOT NULL CHECK (translation_correction_mm >= 0),
+  rotation_correction_rad REAL NOT NULL CHECK (rotation_correction_rad >= 0),
+  -- The new part's key-area scans, as the localisation code serialises them; may be empty.
+  scans BLOB NOT NULL,
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL
+);
+CREATE INDEX localisations_by_time ON localisations (create_time_us, id);
+CREATE INDEX localisations_by_reference_part_time
+  ON localisations (reference_part_id, create_time_us, id);
+CREATE TRIGGER localisations_are_immutable BEFORE UPDATE ON localisations
+BEGIN
+  SELECT RAISE(ABORT, 'localisations are immutable');
+END;
+
+CREATE TABLE localisation_calibrations (
+  localisation_id TEXT NOT NULL REFERENCES localisations (id) ON DELETE CASCADE,
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id),
+  PRIMARY KEY (localisation_id, calibration_id)
+) WITHOUT ROWID;
+CREATE INDEX localisation_calibrations_by_calibration
+  ON localisation_calibrations (calibration_id);
+CREATE TRIGGER localisation_calibrations_are_immutable BEFORE UPDATE ON localisation_calibrations
+BEGIN
+  SELECT RAISE(ABORT, 'localisations are immutable');
+END;
+
+ALTER TABLE runs ADD COLUMN localisation_id TEXT REFERENCES localisations (id);
+CREATE INDEX runs_by_localisation ON runs (localisation_id);
+)sql";
+
 constexpr Migration kMigrations[] = {
     {1, "tables for calibrations, edge models, reference parts, paths, runs, audit log", kSchemaV1},
     {2, "views path_poses and run_tracking_error over the packed data", kSchemaV2},
     {3, "calibration reports: inputs, figures, poses and covariance", kSchemaV3},
+    {4, "part localisation: reference part frames, localisations, runs.localisation_id", kSchemaV4},
 };
 
 int ReadUserVersion(SQLite::Database& db) { return db.execAndGet("PRAGMA user_version").getInt(); }

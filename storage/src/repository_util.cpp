@@ -30,6 +30,13 @@ void RequireFinite(std::string_view field, double value) {
   }
 }
 
+void RequireFiniteNonNegative(std::string_view field, double value) {
+  if (!std::isfinite(value) || value < 0.0) {
+    throw InvalidArgumentError(std::string(field),
+                               fmt::format("{} must be finite and >= 0, got {}", field, value));
+  }
+}
+
 bool IsValidPose(const Pose& pose) {
   const Eigen::Vector4d& q = pose.orientation.coeffs();
   // allFinite() on both, then the norm: a NaN would make the tolerance test pass silently.
@@ -57,7 +64,7 @@ void ValidatePose(std::string_view field, const Pose& pose) {
   ValidatePose(pose, [&] { return std::string(field); });
 }
 
-void ValidateIdList(std::string_view field, const std::vector<std::string>& ids) {
+void ValidateIdList(std::string_view field, std::span<const std::string> ids) {
   std::set<std::string_view> seen;
   for (std::size_t i = 0; i < ids.size(); ++i) {
     const std::string element = fmt::format("{}[{}]", field, i);

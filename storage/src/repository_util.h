@@ -23,6 +23,9 @@ void RequireNonEmpty(std::string_view field, std::string_view value);
 /// Throws InvalidArgumentError(field) unless `value` is finite.
 void RequireFinite(std::string_view field, double value);
 
+/// Throws InvalidArgumentError(field) unless `value` is finite and >= 0.
+void RequireFiniteNonNegative(std::string_view field, double value);
+
 /// Throws InvalidArgumentError(field) unless every component is finite and the quaternion's
 /// norm is within PathRepository::kUnitQuaternionTolerance of 1. `field` is built only on
 /// failure, by `field_name()`.
@@ -31,7 +34,7 @@ void ValidatePose(const Pose& pose, FieldName&& field_name);
 void ValidatePose(std::string_view field, const Pose& pose);
 
 /// Each id valid ("field[i]") and none repeated.
-void ValidateIdList(std::string_view field, const std::vector<std::string>& ids);
+void ValidateIdList(std::string_view field, std::span<const std::string> ids);
 
 /// `create_time_us`, or now if it is 0.
 std::int64_t TimeOrNow(std::int64_t time_us);

@@ -14,7 +14,11 @@
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/edge_model_repository.h"
 #include "cellsrv/storage/errors.h"
+#include "cellsrv/storage/localisation_repository.h"
+#include "cellsrv/storage/path_repository.h"
+#include "cellsrv/storage/reference_part_repository.h"
 #include "cellsrv/storage/resources.h"
+#include "cellsrv/storage/run_repository.h"
 #include "migrations.h"
 #include "storage_test_util.h"
 
@@ -25,6 +29,7 @@ using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 using testing::MakeCalibration;
 using testing::MakeEdgeModel;
+using testing::MakePath;
 using testing::ScratchDir;
 
 std::int64_t QueryInt(Database& db, const std::string& sql) {
@@ -39,7 +44,7 @@ TEST(StorageDatabaseTest, InMemoryDatabaseIsMigrated) {
   auto db = Database::Open(":memory:");
   EXPECT_EQ(db->path(), ":memory:");
   EXPECT_EQ(db->schema_version(), Database::supported_schema_version());
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3));
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3, 4));
   EXPECT_EQ(QueryInt(*db, "SELECT foreign_keys FROM pragma_foreign_keys"), 1);
   EXPECT_EQ(db->IntegrityCheck(), "ok");
 }
@@ -60,14 +65,14 @@ TEST(StorageDatabaseTest, MigratesAnEmptyFileOnceAndReopensWithoutMigrating) {
   const std::string file = dir.File("cell.db");
   {
     auto db = Database::Open(file);
-    EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3));
-    EXPECT_EQ(db->schema_version(), 3);
+    EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3, 4));
+    EXPECT_EQ(db->schema_version(), 4);
     EdgeModelRepository(*db).Create(MakeEdgeModel("edge-1"));
   }
   for (int reopen = 0; reopen < 2; ++reopen) {
     auto db = Database::Open(file);
     EXPECT_TRUE(db->applied_migrations().empty());
-    EXPECT_EQ(db->schema_version(), 3);
+    EXPECT_EQ(db->schema_version(), 4);
     // Re-running migration 1 would have failed (tables exist) or wiped data; the data is there.
     EXPECT_EQ(EdgeModelRepository(*db).Get("edge-1").display_name, "Edge edge-1");
   }
@@ -82,8 +87,8 @@ TEST(StorageDatabaseTest, UpgradeAppliesOnlyTheMissingMigrations) {
     EXPECT_THAT(internal::ApplyMigrations(raw, file, all.first(1)), ElementsAre(1));
   }
   auto db = Database::Open(file);
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(2, 3));
-  EXPECT_EQ(db->schema_version(), 3);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(2, 3, 4));
+  EXPECT_EQ(db->schema_version(), 4);
 }
 
 TEST(StorageDatabaseTest, Version2FileMigratesAndItsCalibrationsReadBackWithAnEmptyReport) {
@@ -102,8 +107,8 @@ TEST(StorageDatabaseTest, Version2FileMigratesAndItsCalibrationsReadBackWithAnEm
         "INSERT INTO active_calibrations (kind, calibration_id) VALUES ('laser', 'laser-old');");
   }
   auto db = Database::Open(file);
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(3));
-  EXPECT_EQ(db->schema_version(), 3);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(3, 4));
+  EXPECT_EQ(db->schema_version(), 4);
   EXPECT_EQ(db->IntegrityCheck(), "ok");
   EXPECT_TRUE(db->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
 
@@ -139,6 +144,102 @@ TEST(StorageDatabaseTest, Version2FileMigratesAndItsCalibrationsReadBackWithAnEm
   EXPECT_EQ(db->IntegrityCheck(), "ok");
 }
 
+TEST(StorageDatabaseTest, Version3FileMigratesAndKeepsItsRows) {
+  ScratchDir dir("upgrade-v3");
+  const std::string file = dir.File("cell.db");
+  {
+    // A file as a version-3 build left it: a reference part with a path taught on it, a path
+    // without one, and a run.
+    SQLite::Database raw(file, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+    raw.exec("PRAGMA foreign_keys = ON");
+    EXPECT_THAT(internal::ApplyMigrations(raw, file, internal::SchemaMigrations().first(3)),
+                ElementsAre(1, 2, 3));
+    // One pose: the identity (qw = 1.0 is 00 00 00 00 00 00 f0 3f little-endian).
+    const std::string identity_pose =
+        "X'000000000000000000000000000000000000000000000000000000000000f03f"
+        "000000000000000000000000000000000000000000000000'";
+    raw.exec(
+        "INSERT INTO calibrations (id, kind, display_name, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
+        "rms_residual_mm, inliers, iterations, converged, produced_by, create_time_us) "
+        "VALUES ('laser-old', 'laser', 'Old laser', 1.5, -2.25, 130, 1, 0, 0, 0, 0.03, 300, 9, 1, "
+        "'operations/calibrate-laser-1', 1000);"
+        "INSERT INTO active_calibrations (kind, calibration_id) VALUES ('laser', 'laser-old');"
+        "INSERT INTO edge_models (id, display_name, parameters_json, sample_profile, produced_by, "
+        "create_time_us) VALUES ('edge-old', 'Old edge', '{}', X'0102', 'operations/learn', 1100);"
+        "INSERT INTO reference_parts (id, display_name, key_areas_json, reference_scans, "
+        "template_png, produced_by, create_time_us) VALUES ('bracket-old', 'Old bracket', '[]', "
+        "X'2a2a2a', X'', 'operations/teach-part', 1200);"
+        "INSERT INTO reference_part_calibrations VALUES ('bracket-old', 'laser-old');" +
+        fmt::format(
+            "INSERT INTO paths (id, display_name, kind, edge_model_id, reference_part_id, "
+            "produced_by, create_time_us, pose_count, length_mm, bbox_min_x_mm, bbox_min_y_mm, "
+            "bbox_min_z_mm, bbox_max_x_mm, bbox_max_y_mm, bbox_max_z_mm, poses_per_chunk) "
+            "VALUES ('seam-taught', '', 'fine', 'edge-old', 'bracket-old', 'operations/teach', "
+            "1300, 1, 0, 0, 0, 0, 0, 0, 0, 512), "
+            "('seam-loose', '', 'coarse', 'edge-old', NULL, 'operations/teach', 1400, 1, 0, 0, 0, "
+            "0, 0, 0, 0, 512);"
+            "INSERT INTO path_pose_chunks VALUES ('seam-taught', 0, 0, 1, {0}), "
+            "('seam-loose', 0, 0, 1, {0});",
+            identity_pose) +
+        "INSERT INTO runs (id, path_id, part_x_mm, part_y_mm, part_z_mm, part_qw, part_qx, "
+        "part_qy, part_qz, status, status_message, produced_by, create_time_us, sample_count, "
+        "tracking_error) VALUES ('run-old', 'seam-taught', 800, -120.5, 3.25, 1, 0, 0, 0, "
+        "'succeeded', '', 'operations/execute', 1500, 0, X'');"
+        "INSERT INTO run_calibrations VALUES ('run-old', 'laser-old');");
+  }
+  auto db = Database::Open(file);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(4));
+  EXPECT_EQ(db->schema_version(), 4);
+  EXPECT_EQ(db->IntegrityCheck(), "ok");
+  EXPECT_TRUE(db->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
+
+  // Every row is still there; the old reference part's frame reads back as the identity.
+  ReferencePartRepository parts(*db);
+  PathRepository paths(*db);
+  RunRepository runs(*db);
+  LocalisationRepository localisations(*db);
+  const ReferencePart old_part = parts.Get("bracket-old");
+  EXPECT_EQ(old_part.display_name, "Old bracket");
+  EXPECT_EQ(old_part.reference_scans, Blob({42, 42, 42}));
+  EXPECT_THAT(old_part.calibration_ids, ElementsAre("laser-old"));
+  EXPECT_EQ(old_part.create_time_us, 1200);
+  EXPECT_TRUE(testing::BitEqual(old_part.T_base_part, Pose{}));
+  EXPECT_EQ(paths.Get("seam-taught").reference_part_id, "bracket-old");
+  EXPECT_EQ(paths.Get("seam-loose").reference_part_id, "");
+  EXPECT_THAT(paths.LoadPoses("seam-loose"), ElementsAre(Pose{}));
+  const storage::Run old_run = runs.Get("run-old");
+  EXPECT_EQ(old_run.path_id, "seam-taught");
+  EXPECT_EQ(old_run.T_base_part.position_mm, Eigen::Vector3d(800.0, -120.5, 3.25));
+  EXPECT_THAT(old_run.calibration_ids, ElementsAre("laser-old"));
+  EXPECT_TRUE(std::holds_alternative<std::monostate>(
+      db->Query("SELECT localisation_id FROM runs WHERE id = 'run-old'").rows.at(0).at(0)));
+  EXPECT_EQ(CalibrationRepository(*db).GetActive(CalibrationKind::kLaser).id, "laser-old");
+
+  // The migrated file takes the new records, linked to the old ones.
+  ReferencePart part;
+  part.id = "bracket-new";
+  part.key_areas_json = "[]";
+  part.T_base_part.position_mm = Eigen::Vector3d(650.25, 10.5, -3.0);
+  part.calibration_ids = {"laser-old"};
+  part.produced_by = "operations/teach-part-2";
+  const std::vector<std::string> attach = {"seam-loose"};
+  parts.Create(part, attach);
+  EXPECT_EQ(paths.Get("seam-loose").reference_part_id, "bracket-new");
+  EXPECT_EQ(parts.Get("bracket-new").T_base_part, part.T_base_part);
+  Localisation localisation;
+  localisation.id = "loc-1";
+  localisation.reference_part_id = "bracket-old";
+  localisation.coarse_source = std::string(kCoarseSourceGiven);
+  localisation.calibration_ids = {"laser-old"};
+  localisation.produced_by = "operations/localise-1";
+  localisations.Create(localisation);
+  db->Execute("UPDATE runs SET localisation_id = 'loc-1' WHERE id = 'run-old'");
+  EXPECT_THROW(localisations.Delete("loc-1"), FailedPreconditionError);
+  EXPECT_THROW(parts.Delete("bracket-old"), FailedPreconditionError);
+  EXPECT_EQ(localisations.List({}, "bracket-old").items.size(), 1u);
+  EXPECT_EQ(db->IntegrityCheck(), "ok");
+}
+
 TEST(StorageDatabaseTest, FailedMigrationRollsBackAndKeepsTheVersion) {
   ScratchDir dir("failed-migration");
   const std::string file = dir.File("cell.db");
@@ -162,11 +263,11 @@ TEST(StorageDatabaseTest, RefusesAFileFromANewerSchema) {
     FAIL() << "expected SchemaVersionError";
   } catch (const SchemaVersionError& e) {
     EXPECT_EQ(e.file_version(), 99);
-    EXPECT_EQ(e.supported_version(), 3);
+    EXPECT_EQ(e.supported_version(), 4);
     EXPECT_EQ(e.resource_name(), file);
     EXPECT_THAT(e.what(), HasSubstr(file));
     EXPECT_THAT(e.what(), HasSubstr("schema version 99"));
-    EXPECT_THAT(e.what(), HasSubstr("newer than version 3"));
+    EXPECT_THAT(e.what(), HasSubstr("newer than version 4"));
   }
   // Refusing did not touch the file.
   SQLite::Database raw(file);

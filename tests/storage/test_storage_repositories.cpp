@@ -1,11 +1,13 @@
-// Calibrations, edge models, reference parts, runs and the audit log: standard methods, paging,
-// errors, traceability.
+// Calibrations, edge models, reference parts, localisations, runs and the audit log: standard
+// methods, paging, errors, traceability.
 
 #include <bit>
 #include <functional>
 #include <limits>
+#include <random>
 #include <set>
 
+#include <fmt/format.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -14,6 +16,7 @@
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/edge_model_repository.h"
 #include "cellsrv/storage/errors.h"
+#include "cellsrv/storage/localisation_repository.h"
 #include "cellsrv/storage/path_repository.h"
 #include "cellsrv/storage/reference_part_repository.h"
 #include "cellsrv/storage/run_repository.h"
@@ -22,12 +25,14 @@
 namespace cellsrv::storage {
 namespace {
 
+using testing::BitEqual;
 using testing::CurvePoses;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 using testing::MakeCalibration;
 using testing::MakeEdgeModel;
 using testing::MakePath;
+using testing::RandomUnitQuaternion;
 using testing::ScratchDir;
 
 // Asserts that `body` throws E whose message contains `message`; returns a copy of it.
@@ -54,8 +59,14 @@ class StorageRepositoriesTest : public ::testing::Test {
   ReferencePartRepository parts_{*db_};
   PathRepository paths_{*db_};
   RunRepository runs_{*db_};
+  LocalisationRepository localisations_{*db_};
   AuditLog audit_{*db_};
 };
+
+// The single value of a one-row, one-column query.
+std::int64_t QueryCount(Database& db, const std::string& sql) {
+  return std::get<std::int64_t>(db.Query(sql).rows.at(0).at(0));
+}
 
 // --- Calibrations -----------------------------------------------------------------------------
 
@@ -608,6 +619,110 @@ TEST_F(StorageRepositoriesTest, ReferencePartCreateGetListDelete) {
   ExpectThrows<NotFoundError>([&] { parts_.Get("bracket"); }, "referenceParts/bracket not found");
 }
 
+// A pose whose every double uses all of its bits (no short decimal), so that a round trip that is
+// not exact shows. Deterministic for a seed.
+Pose AwkwardPose(std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  Pose pose;
+  pose.position_mm = Eigen::Vector3d(812.0 + 1.0 / 3.0, -0.1 / 7.0,
+                                     std::numeric_limits<double>::denorm_min() * 3.0);
+  pose.orientation = RandomUnitQuaternion(rng);
+  return pose;
+}
+
+TEST_F(StorageRepositoriesTest, ReferencePartFrameRoundTripsExactlyAndIsValidated) {
+  ReferencePart part = MakeReferencePart("bracket", {});
+  part.T_base_part = AwkwardPose(11);
+  part.create_time_us = 10;
+  EXPECT_TRUE(BitEqual(parts_.Create(part).T_base_part, part.T_base_part));
+  EXPECT_TRUE(BitEqual(parts_.Get("bracket").T_base_part, part.T_base_part));
+  ReferencePart plain = MakeReferencePart("plate", {});
+  plain.create_time_us = 20;
+  parts_.Create(plain);  // The default frame is the identity.
+  const Page<ReferencePart> page = parts_.List({});
+  ASSERT_EQ(page.items.size(), 2u);
+  EXPECT_TRUE(BitEqual(page.items[0].T_base_part, part.T_base_part));
+  EXPECT_TRUE(BitEqual(page.items[1].T_base_part, Pose{}));
+  // Plain SQL sees the frame as columns.
+  EXPECT_EQ(
+      std::get<double>(
+          db_->Query("SELECT x_mm FROM reference_parts WHERE id = 'bracket'").rows.at(0).at(0)),
+      part.T_base_part.position_mm.x());
+
+  ReferencePart not_unit = MakeReferencePart("bracket-2", {});
+  not_unit.T_base_part.orientation = Eigen::Quaterniond(2.0, 0.0, 0.0, 0.0);
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { parts_.Create(not_unit); },
+                                               "T_base_part has a quaternion of norm 2")
+                .field(),
+            "T_base_part");
+  ReferencePart not_finite = MakeReferencePart("bracket-2", {});
+  not_finite.T_base_part.position_mm.z() = std::nan("");
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { parts_.Create(not_finite); },
+                                               "T_base_part has a non-finite component")
+                .field(),
+            "T_base_part");
+  EXPECT_THROW(parts_.Get("bracket-2"), NotFoundError);
+}
+
+TEST_F(StorageRepositoriesTest, ReferencePartCreateAttachesPathsInItsTransaction) {
+  calibrations_.Create(MakeCalibration("laser-1", CalibrationKind::kLaser));
+  edges_.Create(MakeEdgeModel("edge-1"));
+  for (const char* id : {"seam-1", "seam-2", "seam-3", "seam-4"}) {
+    paths_.Create(MakePath(id, "edge-1"), CurvePoses(6, 5));
+  }
+  const std::vector<std::string> first = {"seam-1", "seam-2"};
+  parts_.Create(MakeReferencePart("bracket", {"laser-1"}), first);
+  EXPECT_EQ(paths_.Get("seam-1").reference_part_id, "bracket");
+  EXPECT_EQ(paths_.Get("seam-2").reference_part_id, "bracket");
+  EXPECT_EQ(paths_.Get("seam-3").reference_part_id, "");
+
+  // A path that has a reference part already: nothing is written, not even the other path's
+  // attachment that came before it.
+  const std::vector<std::string> taken = {"seam-3", "seam-1"};
+  const FailedPreconditionError precondition = ExpectThrows<FailedPreconditionError>(
+      [&] { parts_.Create(MakeReferencePart("bracket-2", {"laser-1"}), taken); },
+      "cannot attach paths/seam-1 (attach_path_ids[1]) to referenceParts/bracket-2: it has "
+      "reference part referenceParts/bracket already");
+  EXPECT_EQ(precondition.resource_name(), "paths/seam-1");
+  // A path that does not exist.
+  const std::vector<std::string> missing = {"seam-3", "seam-9"};
+  const NotFoundError not_found = ExpectThrows<NotFoundError>(
+      [&] { parts_.Create(MakeReferencePart("bracket-2", {"laser-1"}), missing); },
+      "paths/seam-9 not found (attach_path_ids[1] of referenceParts/bracket-2)");
+  EXPECT_EQ(not_found.resource_name(), "paths/seam-9");
+  EXPECT_THROW(parts_.Get("bracket-2"), NotFoundError);
+  EXPECT_EQ(paths_.Get("seam-3").reference_part_id, "");
+  EXPECT_EQ(paths_.Get("seam-1").reference_part_id, "bracket");
+  EXPECT_EQ(QueryCount(*db_,
+                       "SELECT count(*) FROM reference_part_calibrations "
+                       "WHERE reference_part_id = 'bracket-2'"),
+            0);
+  EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM paths WHERE reference_part_id = 'bracket-2'"),
+            0);
+
+  // The list is validated before anything is written.
+  const std::vector<std::string> bad_id = {"seam-3", "Seam 4"};
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>(
+                [&] { parts_.Create(MakeReferencePart("bracket-2", {}), bad_id); },
+                "attach_path_ids[1] \"Seam 4\" is not a valid resource id")
+                .field(),
+            "attach_path_ids[1]");
+  const std::vector<std::string> repeated = {"seam-3", "seam-3"};
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>(
+                [&] { parts_.Create(MakeReferencePart("bracket-2", {}), repeated); },
+                "attach_path_ids[1] \"seam-3\" is listed twice")
+                .field(),
+            "attach_path_ids[1]");
+
+  const std::vector<std::string> free = {"seam-3", "seam-4"};
+  parts_.Create(MakeReferencePart("bracket-2", {"laser-1"}), free);
+  EXPECT_EQ(paths_.Get("seam-3").reference_part_id, "bracket-2");
+  EXPECT_EQ(paths_.Get("seam-4").reference_part_id, "bracket-2");
+  EXPECT_EQ(paths_.Get("seam-1").reference_part_id, "bracket");
+  ExpectThrows<FailedPreconditionError>([&] { parts_.Delete("bracket-2"); },
+                                        "cannot delete referenceParts/bracket-2: paths/seam-");
+}
+
 // --- Runs -------------------------------------------------------------------------------------
 
 class StorageRunsTest : public StorageRepositoriesTest {
@@ -729,6 +844,336 @@ TEST_F(StorageRunsTest, RunListFiltersByPathAndDelete) {
   ExpectThrows<NotFoundError>([&] { runs_.LoadTrackingError("run-1"); }, "runs/run-1 not found");
   // The link rows went with it.
   EXPECT_TRUE(db_->Query("SELECT 1 FROM run_calibrations WHERE run_id = 'run-1'").rows.empty());
+}
+
+// --- Localisations ----------------------------------------------------------------------------
+
+class StorageLocalisationsTest : public StorageRepositoriesTest {
+ protected:
+  void SetUp() override {
+    calibrations_.Create(MakeCalibration("laser-1", CalibrationKind::kLaser, 1));
+    calibrations_.Create(MakeCalibration("camera-1", CalibrationKind::kOverheadCamera, 2));
+    parts_.Create(MakeReferencePart("bracket", {"laser-1"}));
+    parts_.Create(MakeReferencePart("plate", {"laser-1"}));
+  }
+
+  // Figures that use every bit of their doubles, so that a round trip that is not exact shows.
+  static Localisation MakeLocalisation(const std::string& id, const std::string& reference_part_id,
+                                       std::int64_t create_time_us) {
+    Localisation loc;
+    loc.id = id;
+    loc.reference_part_id = reference_part_id;
+    loc.T_base_part = AwkwardPose(static_cast<std::uint64_t>(create_time_us));
+    loc.coarse_T_base_part = AwkwardPose(static_cast<std::uint64_t>(create_time_us) + 1000);
+    loc.coarse_source = kCoarseSourceOverheadCamera;
+    loc.rms_mm = 0.1 / 3.0;
+    loc.inlier_fraction = 2.0 / 3.0;
+    loc.iterations = 17;
+    loc.converged = true;
+    loc.degenerate = false;
+    loc.condition = std::numeric_limits<double>::denorm_min();
+    loc.translation_correction_mm = 1.0 / 7.0;
+    loc.rotation_correction_rad = 0.01 / 3.0;
+    loc.scans = Blob(5000, 7);
+    loc.scans[4999] = 0;
+    loc.calibration_ids = {"laser-1", "camera-1"};
+    loc.produced_by = "operations/localise-" + id;
+    loc.create_time_us = create_time_us;
+    return loc;
+  }
+};
+
+void ExpectSameLocalisation(const Localisation& got, const Localisation& want) {
+  EXPECT_EQ(got.id, want.id);
+  EXPECT_EQ(got.reference_part_id, want.reference_part_id);
+  EXPECT_TRUE(BitEqual(got.T_base_part, want.T_base_part));
+  EXPECT_TRUE(BitEqual(got.coarse_T_base_part, want.coarse_T_base_part));
+  EXPECT_EQ(got.coarse_source, want.coarse_source);
+  EXPECT_TRUE(SameBits(got.rms_mm, want.rms_mm));
+  EXPECT_TRUE(SameBits(got.inlier_fraction, want.inlier_fraction));
+  EXPECT_EQ(got.iterations, want.iterations);
+  EXPECT_EQ(got.converged, want.converged);
+  EXPECT_EQ(got.degenerate, want.degenerate);
+  EXPECT_TRUE(SameBits(got.condition, want.condition));
+  EXPECT_TRUE(SameBits(got.translation_correction_mm, want.translation_correction_mm));
+  EXPECT_TRUE(SameBits(got.rotation_correction_rad, want.rotation_correction_rad));
+  EXPECT_EQ(got.scans, want.scans);
+  EXPECT_EQ(got.calibration_ids, want.calibration_ids);
+  EXPECT_EQ(got.produced_by, want.produced_by);
+  EXPECT_EQ(got.create_time_us, want.create_time_us);
+}
+
+TEST_F(StorageLocalisationsTest, RoundTripIsExact) {
+  const Localisation fine = MakeLocalisation("loc-1", "bracket", 100);
+  const Localisation created = localisations_.Create(fine);
+  EXPECT_THAT(created.calibration_ids, ElementsAre("camera-1", "laser-1"));  // Sorted.
+  Localisation want = fine;
+  want.calibration_ids = {"camera-1", "laser-1"};
+  ExpectSameLocalisation(created, want);
+  ExpectSameLocalisation(localisations_.Get("loc-1"), want);
+
+  // A given coarse pose, no scans, no calibrations, not converged, degenerate, time stamped now.
+  Localisation given = MakeLocalisation("loc-2", "plate", 0);
+  given.coarse_source = kCoarseSourceGiven;
+  given.scans.clear();
+  given.calibration_ids.clear();
+  given.converged = false;
+  given.degenerate = true;
+  given.iterations = 0;
+  given.inlier_fraction = 1.0;
+  given.condition = 0.0;
+  const Localisation stamped = localisations_.Create(given);
+  EXPECT_GT(stamped.create_time_us, 100);
+  given.create_time_us = stamped.create_time_us;
+  ExpectSameLocalisation(localisations_.Get("loc-2"), given);
+
+  const Page<Localisation> page = localisations_.List({});
+  ASSERT_EQ(page.items.size(), 2u);
+  ExpectSameLocalisation(page.items[0], want);  // Each row gets its own calibrations.
+  ExpectSameLocalisation(page.items[1], given);
+
+  // From a localisation to its reference part and calibrations, in plain SQL.
+  const QueryResult trace = db_->Query(
+      "SELECT l.reference_part_id, lc.calibration_id, l.coarse_source FROM localisations AS l "
+      "JOIN localisation_calibrations AS lc ON lc.localisation_id = l.id "
+      "WHERE l.rms_mm > 0.03 ORDER BY lc.calibration_id");
+  ASSERT_EQ(trace.rows.size(), 2u);
+  EXPECT_EQ(std::get<std::string>(trace.rows[0][0]), "bracket");
+  EXPECT_EQ(std::get<std::string>(trace.rows[0][1]), "camera-1");
+  EXPECT_EQ(std::get<std::string>(trace.rows[1][2]), "overhead_camera");
+
+  ExpectThrows<AlreadyExistsError>([&] { localisations_.Create(fine); },
+                                   "localisations/loc-1 already exists");
+  ExpectThrows<NotFoundError>([&] { localisations_.Get("loc-9"); },
+                              "localisations/loc-9 not found");
+}
+
+TEST_F(StorageLocalisationsTest, CreateValidatesEveryField) {
+  struct Case {
+    std::function<void(Localisation&)> mutate;
+    std::string field;
+    std::string message;
+  };
+  const double nan = std::nan("");
+  const double inf = std::numeric_limits<double>::infinity();
+  const Case cases[] = {
+      {[](Localisation& loc) { loc.id = "Loc 1"; }, "id",
+       "id \"Loc 1\" is not a valid resource id"},
+      {[](Localisation& loc) { loc.reference_part_id.clear(); }, "reference_part_id",
+       "reference_part_id \"\" is not a valid resource id"},
+      {[](Localisation& loc) {
+         loc.T_base_part.orientation = Eigen::Quaterniond(0.5, 0.0, 0.0, 0.0);
+       },
+       "T_base_part", "T_base_part has a quaternion of norm 0.5"},
+      {[inf](Localisation& loc) { loc.T_base_part.position_mm.x() = inf; }, "T_base_part",
+       "T_base_part has a non-finite component"},
+      {[](Localisation& loc) {
+         loc.coarse_T_base_part.orientation = Eigen::Quaterniond(1.0, 1e-3, 0.0, 0.0);
+       },
+       "coarse_T_base_part", "coarse_T_base_part has a quaternion of norm 1.0000004999"},
+      {[nan](Localisation& loc) { loc.coarse_T_base_part.orientation.w() = nan; },
+       "coarse_T_base_part", "coarse_T_base_part has a non-finite component"},
+      {[](Localisation& loc) { loc.coarse_source = "camera"; }, "coarse_source",
+       "coarse_source \"camera\" is not a coarse source (overhead_camera, given)"},
+      {[](Localisation& loc) { loc.coarse_source.clear(); }, "coarse_source",
+       "coarse_source \"\" is not a coarse source"},
+      {[](Localisation& loc) { loc.rms_mm = -0.01; }, "rms_mm",
+       "rms_mm must be finite and >= 0, got -0.01"},
+      {[nan](Localisation& loc) { loc.rms_mm = nan; }, "rms_mm", "rms_mm must be finite and >= 0"},
+      {[](Localisation& loc) { loc.inlier_fraction = 1.5; }, "inlier_fraction",
+       "inlier_fraction must be finite and in [0, 1], got 1.5"},
+      {[](Localisation& loc) { loc.inlier_fraction = -0.25; }, "inlier_fraction",
+       "inlier_fraction must be finite and in [0, 1], got -0.25"},
+      {[nan](Localisation& loc) { loc.inlier_fraction = nan; }, "inlier_fraction",
+       "inlier_fraction must be finite and in [0, 1], got nan"},
+      {[](Localisation& loc) { loc.iterations = -1; }, "iterations",
+       "iterations must be >= 0, got -1"},
+      {[](Localisation& loc) { loc.condition = -1e-12; }, "condition",
+       "condition must be finite and >= 0, got -1e-12"},
+      {[inf](Localisation& loc) { loc.condition = inf; }, "condition",
+       "condition must be finite and >= 0, got inf"},
+      {[nan](Localisation& loc) { loc.translation_correction_mm = nan; },
+       "translation_correction_mm", "translation_correction_mm must be finite and >= 0, got nan"},
+      {[](Localisation& loc) { loc.rotation_correction_rad = -0.5; }, "rotation_correction_rad",
+       "rotation_correction_rad must be finite and >= 0, got -0.5"},
+      {[](Localisation& loc) {
+         loc.calibration_ids = {"laser-1", "laser-1"};
+       },
+       "calibration_ids[1]", "calibration_ids[1] \"laser-1\" is listed twice"},
+      {[](Localisation& loc) { loc.calibration_ids = {"Laser"}; }, "calibration_ids[0]",
+       "calibration_ids[0] \"Laser\" is not a valid resource id"},
+      {[](Localisation& loc) { loc.produced_by.clear(); }, "produced_by",
+       "produced_by must not be empty"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.message);
+    Localisation loc = MakeLocalisation("loc-1", "bracket", 10);
+    c.mutate(loc);
+    EXPECT_EQ(
+        ExpectThrows<InvalidArgumentError>([&] { localisations_.Create(loc); }, c.message).field(),
+        c.field);
+  }
+
+  EXPECT_EQ(ExpectThrows<NotFoundError>(
+                [&] { localisations_.Create(MakeLocalisation("loc-1", "gear", 10)); },
+                "referenceParts/gear not found (reference_part_id of localisations/loc-1)")
+                .resource_name(),
+            "referenceParts/gear");
+  Localisation missing_calibration = MakeLocalisation("loc-1", "bracket", 10);
+  missing_calibration.calibration_ids = {"laser-1", "tool-7"};
+  EXPECT_EQ(ExpectThrows<NotFoundError>(
+                [&] { localisations_.Create(missing_calibration); },
+                "calibrations/tool-7 not found (calibration_ids[1] of localisations/loc-1)")
+                .resource_name(),
+            "calibrations/tool-7");
+  // Nothing of the refused creates was stored, not even the first calibration link.
+  EXPECT_TRUE(localisations_.List({}).items.empty());
+  EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM localisation_calibrations"), 0);
+  localisations_.Create(MakeLocalisation("loc-1", "bracket", 10));
+}
+
+TEST_F(StorageLocalisationsTest, RecordsAreImmutableAndTheSchemaChecksThem) {
+  localisations_.Create(MakeLocalisation("loc-1", "bracket", 10));
+  ExpectThrows<DatabaseError>(
+      [&] { db_->Execute("UPDATE localisations SET rms_mm = 0 WHERE id = 'loc-1'"); },
+      "localisations are immutable");
+  ExpectThrows<DatabaseError>(
+      [&] {
+        db_->Execute(
+            "UPDATE localisation_calibrations SET calibration_id = 'camera-1' "
+            "WHERE localisation_id = 'loc-1' AND calibration_id = 'laser-1'");
+      },
+      "localisations are immutable");
+  // Raw SQL past the repository meets the CHECKs and foreign keys.
+  const auto insert = [](std::string_view reference_part_id, std::string_view coarse_source,
+                         double inlier_fraction) {
+    return fmt::format(
+        "INSERT INTO localisations (id, reference_part_id, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
+        "coarse_x_mm, coarse_y_mm, coarse_z_mm, coarse_qw, coarse_qx, coarse_qy, coarse_qz, "
+        "coarse_source, rms_mm, inlier_fraction, iterations, converged, degenerate, condition, "
+        "translation_correction_mm, rotation_correction_rad, scans, produced_by, create_time_us) "
+        "VALUES ('loc-2', '{}', 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, '{}', 0.1, {}, 3, 1, "
+        "0, 0.5, 0, 0, X'', 'test', 1)",
+        reference_part_id, coarse_source, inlier_fraction);
+  };
+  ExpectThrows<DatabaseError>([&] { db_->Execute(insert("bracket", "guessed", 0.5)); },
+                              "CHECK constraint failed");
+  ExpectThrows<DatabaseError>([&] { db_->Execute(insert("bracket", "given", 1.5)); },
+                              "CHECK constraint failed");
+  ExpectThrows<DatabaseError>([&] { db_->Execute(insert("gear", "given", 0.5)); },
+                              "FOREIGN KEY constraint failed");
+  db_->Execute(insert("bracket", "given", 0.5));
+  EXPECT_EQ(localisations_.Get("loc-2").coarse_source, kCoarseSourceGiven);
+}
+
+TEST_F(StorageLocalisationsTest, ListFiltersByReferencePartAndPages) {
+  // Created out of id order, with two sharing a time: order is (create_time_us, id).
+  localisations_.Create(MakeLocalisation("loc-c", "bracket", 30));
+  localisations_.Create(MakeLocalisation("loc-b", "plate", 10));
+  localisations_.Create(MakeLocalisation("loc-a", "bracket", 20));
+  localisations_.Create(MakeLocalisation("loc-d", "bracket", 20));
+  localisations_.Create(MakeLocalisation("loc-e", "plate", 40));
+  localisations_.Create(MakeLocalisation("loc-f", "bracket", 50));
+
+  const auto all_ids = [&](const std::string& reference_part_id) {
+    std::vector<std::string> ids;
+    PageRequest request{2, ""};
+    do {
+      const Page<Localisation> page = localisations_.List(request, reference_part_id);
+      EXPECT_LE(page.items.size(), 2u);
+      for (const Localisation& loc : page.items) {
+        ids.push_back(loc.id);
+      }
+      request.page_token = page.next_page_token;
+    } while (!request.page_token.empty());
+    return ids;
+  };
+  EXPECT_THAT(all_ids(""), ElementsAre("loc-b", "loc-a", "loc-d", "loc-c", "loc-e", "loc-f"));
+  EXPECT_THAT(all_ids("bracket"), ElementsAre("loc-a", "loc-d", "loc-c", "loc-f"));
+  EXPECT_THAT(all_ids("plate"), ElementsAre("loc-b", "loc-e"));
+  EXPECT_TRUE(localisations_.List({}, "gear").items.empty());
+  const Page<Localisation> exact = localisations_.List({4, ""}, "bracket");
+  EXPECT_EQ(exact.items.size(), 4u);
+  EXPECT_TRUE(exact.next_page_token.empty());
+
+  // A token belongs to its List and filter.
+  const std::string token = localisations_.List({1, ""}, "bracket").next_page_token;
+  ASSERT_FALSE(token.empty());
+  EXPECT_EQ(localisations_.List({1, token}, "bracket").items.at(0).id, "loc-d");
+  for (const std::string& other : {std::string(), std::string("plate")}) {
+    EXPECT_EQ(ExpectThrows<InvalidArgumentError>(
+                  [&] {
+                    localisations_.List({1, token}, other);
+                  },
+                  "is not a token this List returned")
+                  .field(),
+              "page_token");
+  }
+  ExpectThrows<InvalidArgumentError>(
+      [&] {
+        runs_.List({1, token});
+      },
+      "is not a token this List returned");
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([&] { localisations_.List({}, "Bracket"); },
+                                               "reference_part_id \"Bracket\" is not a valid")
+                .field(),
+            "reference_part_id");
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>(
+                [&] {
+                  localisations_.List({-1, ""});
+                },
+                "page_size must not be negative, got -1")
+                .field(),
+            "page_size");
+}
+
+TEST_F(StorageLocalisationsTest, DeleteRefusalsKeepRecordsTraceable) {
+  // laser-2 takes over as the active laser calibration, so only the localisation holds laser-1.
+  calibrations_.Create(MakeCalibration("laser-2", CalibrationKind::kLaser, 3));
+  parts_.Create(MakeReferencePart("gear", {}));
+  Localisation loc = MakeLocalisation("loc-1", "gear", 10);
+  loc.calibration_ids = {"laser-1"};
+  localisations_.Create(loc);
+  parts_.Delete("bracket");  // Nothing refers to it any more but the calibration link (cascade).
+  parts_.Delete("plate");
+
+  ExpectThrows<FailedPreconditionError>([&] { parts_.Delete("gear"); },
+                                        "cannot delete referenceParts/gear: localisations/loc-1");
+  EXPECT_EQ(ExpectThrows<FailedPreconditionError>(
+                [&] { calibrations_.Delete("laser-1"); },
+                "cannot delete calibrations/laser-1: localisations/loc-1")
+                .resource_name(),
+            "calibrations/laser-1");
+
+  // A run moved by the localisation. Runs name it in runs.localisation_id, which only SQL sets.
+  edges_.Create(MakeEdgeModel("edge-1"));
+  paths_.Create(MakePath("seam-1", "edge-1"), CurvePoses(7, 10));
+  storage::Run run;
+  run.id = "run-1";
+  run.path_id = "seam-1";
+  run.produced_by = "operations/execute-run-1";
+  runs_.Create(run, {});
+  ExpectThrows<DatabaseError>(
+      [&] { db_->Execute("UPDATE runs SET localisation_id = 'loc-9' WHERE id = 'run-1'"); },
+      "FOREIGN KEY constraint failed");
+  db_->Execute("UPDATE runs SET localisation_id = 'loc-1' WHERE id = 'run-1'");
+  EXPECT_EQ(ExpectThrows<FailedPreconditionError>([&] { localisations_.Delete("loc-1"); },
+                                                  "cannot delete localisations/loc-1: runs/run-1")
+                .resource_name(),
+            "localisations/loc-1");
+  EXPECT_EQ(localisations_.Get("loc-1").id, "loc-1");
+
+  runs_.Delete("run-1");
+  localisations_.Delete("loc-1");
+  ExpectThrows<NotFoundError>([&] { localisations_.Get("loc-1"); },
+                              "localisations/loc-1 not found");
+  ExpectThrows<NotFoundError>([&] { localisations_.Delete("loc-1"); },
+                              "localisations/loc-1 not found");
+  ExpectThrows<InvalidArgumentError>([&] { localisations_.Delete("Loc 1"); }, "id \"Loc 1\"");
+  // The link rows went with it, and what it referred to can go now.
+  EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM localisation_calibrations"), 0);
+  calibrations_.Delete("laser-1");
+  parts_.Delete("gear");
 }
 
 // --- Audit log --------------------------------------------------------------------------------

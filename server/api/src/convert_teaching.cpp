@@ -11,6 +11,7 @@
 #include "cellsrv/drivers/units.h"
 #include "cellsrv/storage/calibration_repository.h"
 #include "cellsrv/storage/edge_model_repository.h"
+#include "cellsrv/storage/reference_part_repository.h"
 
 namespace cellsrv::api {
 
@@ -347,6 +348,9 @@ cell::v1::Path ToProto(const storage::Path& path, const std::vector<Pose>* poses
   *out.mutable_create_time() = ToProto(SystemTime(std::chrono::microseconds(path.create_time_us)));
   out.set_pose_count(path.pose_count);
   out.set_length_mm(path.length_mm);
+  if (!path.reference_part_id.empty()) {
+    out.set_reference_part(storage::ReferencePartRepository::ResourceName(path.reference_part_id));
+  }
   if (poses != nullptr) {
     for (const Pose& p : *poses) *out.add_feature_poses() = ToProto(p);
   }

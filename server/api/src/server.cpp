@@ -7,6 +7,7 @@
 #include "cellsrv/api/calibration_service.h"
 #include "cellsrv/api/cell_service.h"
 #include "cellsrv/api/health_service.h"
+#include "cellsrv/api/localisation_service.h"
 #include "cellsrv/api/operations_service.h"
 #include "cellsrv/api/robot_service.h"
 #include "cellsrv/api/sensor_service.h"
@@ -21,6 +22,7 @@ OperationResults ApiServer::StandardResults() {
   SensorServiceImpl::RegisterResults(results);
   CalibrationServiceImpl::RegisterResults(results);
   TeachingServiceImpl::RegisterResults(results);
+  LocalisationServiceImpl::RegisterResults(results);
   return results;
 }
 
@@ -35,12 +37,14 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   sensor_service_ = std::make_unique<SensorServiceImpl>(context);
   calibration_service_ = std::make_unique<CalibrationServiceImpl>(context);
   teaching_service_ = std::make_unique<TeachingServiceImpl>(context);
+  localisation_service_ = std::make_unique<LocalisationServiceImpl>(context);
   operations_service_ = std::make_unique<OperationsServiceImpl>(context);
   health_service_ = std::make_unique<HealthServiceImpl>(std::set<std::string>{
       cell::v1::CellService::service_full_name(), cell::v1::RobotService::service_full_name(),
       cell::v1::SensorService::service_full_name(),
       cell::v1::CalibrationService::service_full_name(),
       cell::v1::TeachingService::service_full_name(),
+      cell::v1::LocalisationService::service_full_name(),
       cell::v1::OperationsService::service_full_name()});
   for (const auto& make : extra_services) extra_services_.push_back(make(context));
 
@@ -54,6 +58,7 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   builder.RegisterService(sensor_service_.get());
   builder.RegisterService(calibration_service_.get());
   builder.RegisterService(teaching_service_.get());
+  builder.RegisterService(localisation_service_.get());
   builder.RegisterService(operations_service_.get());
   builder.RegisterService(health_service_.get());
   for (const auto& service : extra_services_) builder.RegisterService(service.get());

@@ -78,6 +78,30 @@ void Cell::ApproachWrist(OperationContext& context, const Eigen::Isometry3d& T_b
 LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isometry3d& start,
                                   const Eigen::Isometry3d& end, double speed_mm_per_s,
                                   double rate_hz, const std::string& stage) {
+  LaserSweepRecord record;
+  record.stage = stage;
+  record.sweep.orientation_stage = stage == "orientation";
+  const SweepSequences sequences =
+      SweepProfiles(context, start, end, speed_mm_per_s, rate_hz, stage, [&](const ScanSample& s) {
+        calibration::SweepProfile profile;
+        profile.sequence = s.profile.sequence;
+        profile.T_base_wrist = s.pose->T_base_wrist.ToIsometry();
+        for (std::size_t i = 0; i < s.profile.size(); ++i) {
+          if (s.profile.valid[i]) profile.points_yz_mm.push_back(s.profile.points_mm[i]);
+        }
+        record.sweep.profiles.push_back(std::move(profile));
+      });
+  record.first_sequence = sequences.first;
+  record.last_sequence = sequences.last;
+  record.unpaired_profiles = sequences.unpaired;
+  return record;
+}
+
+Cell::SweepSequences Cell::SweepProfiles(OperationContext& context,
+                                         const Eigen::Isometry3d& start,
+                                         const Eigen::Isometry3d& end, double speed_mm_per_s,
+                                         double rate_hz, const std::string& stage,
+                                         const std::function<void(const ScanSample&)>& paired) {
   ApproachWrist(context, start, 30.0);
   // The arm rings for a while after a transfer; the sweep starts once it is still.
   WaitCellTime(context, robot_settle_time(), "the sweep");
@@ -92,27 +116,19 @@ LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isomet
     }
   };
   check_scanner();
-  LaserSweepRecord record;
-  record.stage = stage;
-  record.sweep.orientation_stage = stage == "orientation";
+  SweepSequences sequences;
   PairedScans::Reader reader = paired_scans_->OpenReader();
-  record.first_sequence = scanner.LatestProfile().sequence + 1;
+  sequences.first = scanner.LatestProfile().sequence + 1;
   std::uint64_t last_read = 0;
   const auto consume = [&](const std::vector<ScanSample>& samples) {
     for (const ScanSample& sample : samples) {
-      if (sample.profile.sequence < record.first_sequence) continue;
+      if (sample.profile.sequence < sequences.first) continue;
       last_read = sample.profile.sequence;
       if (!sample.pose) {
-        ++record.unpaired_profiles;
+        ++sequences.unpaired;
         continue;
       }
-      calibration::SweepProfile profile;
-      profile.sequence = sample.profile.sequence;
-      profile.T_base_wrist = sample.pose->T_base_wrist.ToIsometry();
-      for (std::size_t i = 0; i < sample.profile.size(); ++i) {
-        if (sample.profile.valid[i]) profile.points_yz_mm.push_back(sample.profile.points_mm[i]);
-      }
-      record.sweep.profiles.push_back(std::move(profile));
+      paired(sample);
     }
   };
   scanner.StartFreeRunning(rate_hz);
@@ -136,21 +152,21 @@ LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isomet
   }
   check_scanner();
   scanner.StopFreeRunning();
-  record.last_sequence = scanner.LatestProfile().sequence;
+  sequences.last = scanner.LatestProfile().sequence;
   // The last profiles wait for their late latched poses (PairedScans gives up on a pose after
   // its timeout, so by twice that every profile has come through, paired or not).
   const internal::PairingDeadline deadline(hardware_->clock().now(), options_.scans.pose_timeout);
-  while (last_read < record.last_sequence) {
+  while (last_read < sequences.last) {
     context.ThrowIfCancelled("the sweep");
     if (context.shutting_down() || deadline.Passed(hardware_->clock().now())) {
       throw Error(ErrorCode::kDeadlineExceeded, "SCAN_INCOMPLETE",
                   fmt::format("the sweep's last profiles ({} to {}) did not come through the "
                               "pairing in time",
-                              last_read + 1, record.last_sequence));
+                              last_read + 1, sequences.last));
     }
     consume(reader.Read(4096, std::chrono::steady_clock::now() + internal::kPollPeriod));
   }
-  return record;
+  return sequences;
 }
 
 std::string Cell::NewCalibrationId(const std::string& prefix, const std::string& requested) {

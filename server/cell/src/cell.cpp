@@ -38,6 +38,8 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"teach_coarse_path", typeid(CoarseTeachResult)},
       {"teach_fine_path", typeid(FineTeachResult)},
       {"align_sensor", typeid(AlignSensorResult)},
+      {"create_reference_part", typeid(ReferencePartResult)},
+      {"localise_part", typeid(LocaliseResult)},
   };
   return kinds;
 }

@@ -9,6 +9,7 @@
 #include <unordered_map>
 
 #include <Eigen/Eigenvalues>
+#include <fmt/format.h>
 
 namespace cellsrv::localisation {
 
@@ -374,23 +375,40 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
       result.T_reference_moving = step * result.T_reference_moving;
       result.rms_mm = std::sqrt(sum_wr2 / sum_w);
       result.inlier_fraction = static_cast<double>(inliers) / static_cast<double>(sample.size());
-      anneal = std::max(settings.tukey_sigmas * sigma, 0.6 * anneal);
       // Converged when the step is tiny, or small against its own uncertainty: it moves the
       // pairs' distances, together, by less than `step_sigmas` of their noise (x' A x is the
       // sum of the weighted squared changes; sigma^2 of the noise makes that one standard error).
+      // But only once the scale has come down to the noise: far off, the pairs' sigma is large
+      // and a step small against it is no sign of being there.
       const double moved2 = x.dot(A * x);
-      if ((t.norm() < settings.translation_eps_mm && angle < settings.rotation_eps_rad) ||
-          moved2 < step_sigmas * step_sigmas * sigma * sigma) {
+      const double floor = std::max(settings.tukey_sigmas * sigma, settings.min_pair_reach_mm);
+      const bool at_floor = anneal <= floor * (1.0 + 1e-9);
+      if (at_floor &&
+          ((t.norm() < settings.translation_eps_mm && angle < settings.rotation_eps_rad) ||
+           moved2 < step_sigmas * step_sigmas * sigma * sigma)) {
         stage_converged = true;
         break;
+      }
+      // The scale comes down once the pose has settled at it: the pairs moved by less than a
+      // tenth of it. Shrinking it regardless would drop the areas the start has furthest off
+      // (the far ends of the lever) before they pulled the pose in: a local minimum.
+      const double moved_rms = sum_w > 0.0 ? std::sqrt(moved2 / sum_w) : 0.0;
+      if (moved_rms < settings.anneal_settle_fraction * anneal) {
+        anneal = std::max(floor, settings.anneal_shrink * anneal);
       }
     }
     // The polish need not settle as tightly: it starts where the refinement converged.
     if (stage < 2) result.converged = stage_converged;
-    if (!result.converged) break;
+    if (!result.converged) {
+      result.failure_message = fmt::format(
+          "did not converge in the {} iterations allowed to its {} stage (residual {:.4f} mm, "
+          "{:.3f} of the samples paired)",
+          max_iterations, stage == 0 ? "first" : "refining", result.rms_mm,
+          result.inlier_fraction);
+      break;
+    }
   }
   result.degenerate = result.conditioning(0) < settings.degeneracy_ratio * result.conditioning(5);
-  if (!result.converged) result.failure_message = "did not converge in the iterations allowed";
   return result;
 }
 

@@ -17,3 +17,10 @@ target_include_directories(test_server_calibration PRIVATE "${CMAKE_CURRENT_SOUR
 cell_add_test(test_server_teaching SOURCES test_server_teaching.cpp
   LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage PROPERTIES TIMEOUT 1200)
 target_include_directories(test_server_teaching PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")
+
+# Localisation against the mock cell's true part placements: a laser calibration, a coarse teach,
+# a reference part and 50 localisations each with the arm's errors off and on, with the simulated
+# clock at ten times real time.
+cell_add_test(test_server_localisation SOURCES test_server_localisation.cpp
+  LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage PROPERTIES TIMEOUT 1800)
+target_include_directories(test_server_localisation PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")

@@ -1,12 +1,17 @@
 #pragma once
 
 // Reference parts: the taught part that new parts are localised against.
+//
+// SQL: reference_parts holds the part frame as taught in the columns x_mm, y_mm, z_mm, qw, qx,
+// qy, qz (T_base_part); parts stored before schema version 4 read back with the identity.
 
 #include <cstdint>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "cellsrv/drivers/pose.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/resources.h"
 
@@ -22,6 +27,10 @@ struct ReferencePart {
   Blob reference_scans;
   /// The overhead camera's 2D template: a PNG file, or empty if none was taken yet.
   Blob template_png;
+  /// The sample part's frame in the robot base frame when the reference was taught (mm, unit
+  /// quaternion). Reads back exactly, except that a -0.0 reads back as 0.0 (SQLite REAL
+  /// columns).
+  Pose T_base_part;
   /// The calibrations the scans and template were taken with. Each must exist; returned sorted.
   std::vector<std::string> calibration_ids;
   /// What made it, normally the operation name. Required.
@@ -39,12 +48,18 @@ class ReferencePartRepository {
   /// "referenceParts/{id}".
   static std::string ResourceName(std::string_view id);
 
-  /// Stores a new reference part and returns it as stored.
-  /// @throws InvalidArgumentError for a bad or repeated id, invalid JSON, a template that is
-  ///   not PNG or an empty produced_by.
-  /// @throws NotFoundError if a calibration in calibration_ids does not exist.
+  /// Stores a new reference part and returns it as stored. In the same transaction, attaches
+  /// the paths `attach_path_ids` to it (sets their reference_part_id): the paths taught on the
+  /// part before it was stored. Nothing is written if any part fails.
+  /// @throws InvalidArgumentError for a bad or repeated id (field "calibration_ids[i]" or
+  ///   "attach_path_ids[i]" in the lists), invalid JSON, a template that is not PNG, a
+  ///   non-finite or non-unit T_base_part or an empty produced_by.
+  /// @throws NotFoundError if a calibration in calibration_ids or a path in attach_path_ids
+  ///   does not exist.
+  /// @throws FailedPreconditionError if a path in attach_path_ids has a reference part already.
   /// @throws AlreadyExistsError if the id is taken.
-  ReferencePart Create(const ReferencePart& reference_part);
+  ReferencePart Create(const ReferencePart& reference_part,
+                       std::span<const std::string> attach_path_ids = {});
 
   /// @throws NotFoundError if there is no such reference part.
   ReferencePart Get(const std::string& id);
@@ -54,7 +69,8 @@ class ReferencePartRepository {
   Page<ReferencePart> List(const PageRequest& request);
 
   /// @throws NotFoundError if there is no such reference part.
-  /// @throws FailedPreconditionError if a path was taught on it.
+  /// @throws FailedPreconditionError if a path was taught on it or a part was localised
+  ///   against it.
   void Delete(const std::string& id);
 
  private:

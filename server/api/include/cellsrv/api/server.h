@@ -24,6 +24,7 @@ class RobotServiceImpl;
 class SensorServiceImpl;
 class CalibrationServiceImpl;
 class TeachingServiceImpl;
+class LocalisationServiceImpl;
 class OperationsServiceImpl;
 class HealthServiceImpl;
 
@@ -67,6 +68,7 @@ class ApiServer {
   std::unique_ptr<SensorServiceImpl> sensor_service_;
   std::unique_ptr<CalibrationServiceImpl> calibration_service_;
   std::unique_ptr<TeachingServiceImpl> teaching_service_;
+  std::unique_ptr<LocalisationServiceImpl> localisation_service_;
   std::unique_ptr<OperationsServiceImpl> operations_service_;
   std::unique_ptr<HealthServiceImpl> health_service_;
   std::vector<std::unique_ptr<grpc::Service>> extra_services_;

@@ -26,6 +26,7 @@
 #include "cellsrv/cell/calibration.h"
 #include "cellsrv/cell/hardware.h"
 #include "cellsrv/cell/lease.h"
+#include "cellsrv/cell/localisation.h"
 #include "cellsrv/cell/operations.h"
 #include "cellsrv/cell/paired_scans.h"
 #include "cellsrv/cell/teaching.h"
@@ -306,6 +307,33 @@ class Cell {
   OperationSnapshot StartTeachFinePath(const FineTeachRequest& request,
                                        const CommandContext& command);
 
+  // --- Localisation (server/cell/src/localisation.cpp, docs/localisation.md). ---
+
+  /// Validates and starts teaching a reference part on the sample part in place (holds the
+  /// robot and the scanner; needs an active laser calibration): the key areas are swept and
+  /// stored as the reference scans in the part frame, and the paths are linked to it; result
+  /// ReferencePartResult. kFailedPrecondition KEY_AREA_UNREACHABLE before any motion,
+  /// KEY_AREA_NOT_SEEN or KEY_AREAS_DEGENERATE at the end; nothing is stored then.
+  OperationSnapshot StartCreateReferencePart(const ReferencePartRequest& request,
+                                             const CommandContext& command);
+  /// A stored reference part with its key areas (kNotFound; kInternal REFERENCE_PART_CORRUPT).
+  ReferencePartRecord GetReferencePart(const std::string& id);
+  /// Deletes it (kNotFound; kFailedPrecondition while paths or localisations refer to it).
+  void DeleteReferencePart(const std::string& id);
+  /// Validates and starts the localisation of a new part against a reference part (holds the
+  /// robot and the scanner; needs an active laser calibration): the key areas' sweeps moved by
+  /// the coarse pose, registered, rescanned from the found pose when it moved them by more than
+  /// the threshold; the quality gate; the record stored. Result LocaliseResult.
+  /// kFailedPrecondition LOCALISATION_POOR_MATCH with the figures when the gate fails, and
+  /// LOCALISATION_FAILED when the registration does not converge; nothing is stored then.
+  OperationSnapshot StartLocalisePart(const LocaliseRequest& request,
+                                      const CommandContext& command);
+  /// A path taught on a reference part moved onto a part localised against it
+  /// (localisation::TransferPath): its poses in base, unit quaternions. kNotFound for either;
+  /// kFailedPrecondition PATH_NOT_ON_REFERENCE_PART when the path was not taught on the
+  /// localisation's reference part.
+  std::vector<Pose> TransferPath(const std::string& path_id, const std::string& localisation_id);
+
   /// Starts an online copy of the database into data_dir/backups/<backup_id>.sqlite3. An empty
   /// id becomes "cell-YYYYMMDD-HHMMSS". Throws kInvalidArgument (field `backup_id`) for a bad id
   /// and kAlreadyExists when that file exists.
@@ -338,6 +366,16 @@ class Cell {
   LaserSweepRecord SweepLaser(OperationContext& context, const Eigen::Isometry3d& start,
                               const Eigen::Isometry3d& end, double speed_mm_per_s, double rate_hz,
                               const std::string& stage);
+  // The same sweep, each paired profile (with its latched pose) handed to `paired` as it comes.
+  struct SweepSequences {
+    std::uint64_t first = 0;  // Of the sweep's profiles.
+    std::uint64_t last = 0;
+    std::int64_t unpaired = 0;  // Left out: their latched pose never came.
+  };
+  SweepSequences SweepProfiles(OperationContext& context, const Eigen::Isometry3d& start,
+                               const Eigen::Isometry3d& end, double speed_mm_per_s,
+                               double rate_hz, const std::string& stage,
+                               const std::function<void(const ScanSample&)>& paired);
   // The calibration id a procedure will store: `requested` checked (kInvalidArgument naming
   // `calibration_id`, kAlreadyExists), or a new "{prefix}-YYYYMMDD-HHMMSS[-N]".
   std::string NewCalibrationId(const std::string& prefix, const std::string& requested);
@@ -371,6 +409,30 @@ class Cell {
   VerifyCalibrationResult VerifyTool(OperationContext& context,
                                      const storage::Calibration& calibration, double tolerance_mm);
 
+  // A reference part with its search structures, built once (docs/localisation.md).
+  struct IndexedPart {
+    storage::ReferencePart stored;
+    std::vector<localisation::KeyArea> key_areas;
+    std::unique_ptr<localisation::IndexedReference> indexed;
+  };
+  // The reference part's id checked (kAlreadyExists REFERENCE_PART_EXISTS) or generated.
+  std::string NewReferencePartId(const std::string& requested);
+  // The reference part indexed, from the cache or loaded and built.
+  std::shared_ptr<const IndexedPart> IndexedReferencePart(const std::string& id);
+  // kFailedPrecondition KEY_AREA_UNREACHABLE naming the first key area whose sweep for a part at
+  // `T_base_part` is out of reach.
+  void CheckSweepsReachable(const std::vector<localisation::KeyArea>& areas,
+                            const Eigen::Isometry3d& T_base_part,
+                            const Eigen::Isometry3d& T_wrist_laser, const char* field);
+  // The key areas' sweeps for a part at `T_base_part`, each a scan in base (the latched poses
+  // and the laser calibration), progress from first_percent to last_percent; with
+  // `require_points`, kFailedPrecondition KEY_AREA_NOT_SEEN for a sweep that saw too little.
+  std::vector<localisation::ScanCloud> ScanKeyAreas(
+      OperationContext& context, const std::vector<localisation::KeyArea>& areas,
+      const Eigen::Isometry3d& T_base_part, const Eigen::Isometry3d& T_wrist_laser,
+      double speed_mm_per_s, double first_percent, double last_percent, bool require_points,
+      std::vector<KeyAreaScan>* figures);
+
   // Waits until the robot ends motion `motion_id`; stops it when the operation is cancelled.
   // Reports `progress` as the stage "moving" (or "stopping"); a procedure that keeps its own
   // stage returns nullopt.
@@ -392,6 +454,8 @@ class Cell {
   std::unique_ptr<PairedScans> paired_scans_;
   std::mutex sessions_mutex_;  // guards sessions_
   std::map<std::string, TeachingSession> sessions_;
+  std::mutex references_mutex_;  // guards references_
+  std::map<std::string, std::shared_ptr<const IndexedPart>> references_;
 };
 
 }  // namespace cellsrv

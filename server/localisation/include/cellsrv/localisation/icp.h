@@ -127,8 +127,12 @@ struct IcpSettings {
   /// pairs are the areas at the end of the lever, the ones that correct the rotation).
   double reject_worst_fraction = 0.1;
   /// Tukey's c as a multiple of the pairs' robust sigma (at least min_sigma_mm), and no less than
-  /// the reach, which shrinks by 0.6 an iteration from max_pair_distance_mm down to that.
+  /// the reach, which shrinks from max_pair_distance_mm down to that (anneal_shrink).
   double tukey_sigmas = 4.0;
+  /// The scale shrinks by anneal_shrink once an iteration moved the pairs by less than
+  /// anneal_settle_fraction of it (graduated: each scale settles before the next).
+  double anneal_shrink = 0.6;
+  double anneal_settle_fraction = 0.1;
   double min_sigma_mm = 0.005;
   /// Converged when an iteration moves by less than this [mm] and [rad].
   double translation_eps_mm = 1e-4;
