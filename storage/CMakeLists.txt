@@ -13,7 +13,8 @@ add_library(cellsrv_storage
   src/reference_part_repository.cpp
   src/repository_util.cpp
   src/resources.cpp
-  src/run_repository.cpp)
+  src/run_repository.cpp
+  src/table_background_repository.cpp)
 cell_project_target(cellsrv_storage)
 target_include_directories(cellsrv_storage
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"

@@ -11,6 +11,7 @@ add_library(cellsrv_cell STATIC
   src/errors.cpp
   src/lease.cpp
   src/localisation.cpp
+  src/localisation_overhead.cpp
   src/motion.cpp
   src/operations.cpp
   src/paired_scans.cpp
@@ -24,4 +25,4 @@ target_include_directories(cellsrv_cell
   PRIVATE "${CMAKE_CURRENT_BINARY_DIR}/generated")
 target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers cellsrv_calibration
   cellsrv_teaching cellsrv_vision cellsrv_localisation Threads::Threads
-  PRIVATE spdlog::spdlog fmt::fmt)
+  PRIVATE opencv_imgcodecs spdlog::spdlog fmt::fmt)

@@ -8,4 +8,4 @@ cell_project_target(cellsrv_vision)
 target_include_directories(cellsrv_vision
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")
 target_link_libraries(cellsrv_vision PUBLIC cellsrv_drivers Eigen3::Eigen opencv_core
-  PRIVATE opencv_imgproc opencv_calib3d fmt::fmt)
+  PRIVATE opencv_imgproc opencv_calib3d fmt::fmt JsonCpp::JsonCpp)

@@ -477,6 +477,9 @@ void CalibrationRepository::Delete(const std::string& id) {
         connection,
         "SELECT localisation_id FROM localisation_calibrations WHERE calibration_id = ? LIMIT 1",
         id, name, "localisations");
+    internal::RequireUnreferenced(
+        connection, "SELECT id FROM table_backgrounds WHERE calibration_id = ? LIMIT 1", id, name,
+        "tableBackgrounds");
     {
       // The report's rows go with it (ON DELETE CASCADE).
       StatementUse del = connection.Use("DELETE FROM calibrations WHERE id = ?");

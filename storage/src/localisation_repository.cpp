@@ -21,7 +21,7 @@ constexpr const char* kColumns =
     "id, reference_part_id, x_mm, y_mm, z_mm, qw, qx, qy, qz, coarse_x_mm, coarse_y_mm, "
     "coarse_z_mm, coarse_qw, coarse_qx, coarse_qy, coarse_qz, coarse_source, rms_mm, "
     "inlier_fraction, iterations, converged, degenerate, condition, translation_correction_mm, "
-    "rotation_correction_rad, scans, produced_by, create_time_us";
+    "rotation_correction_rad, scans, produced_by, create_time_us, coarse_score, coarse_symmetric";
 constexpr const char* kCalibrationIdsSql =
     "SELECT calibration_id FROM localisation_calibrations WHERE localisation_id = ? "
     "ORDER BY calibration_id";
@@ -44,6 +44,8 @@ Localisation ReadLocalisation(internal::Connection& connection, const SQLite::St
   loc.scans = internal::ReadBlob(s, 25);
   loc.produced_by = s.getColumn(26).getString();
   loc.create_time_us = s.getColumn(27).getInt64();
+  loc.coarse_score = s.getColumn(28).getDouble();
+  loc.coarse_symmetric = s.getColumn(29).getInt() != 0;
   loc.calibration_ids = internal::ReadIds(connection, kCalibrationIdsSql, loc.id);
   return loc;
 }
@@ -58,6 +60,11 @@ void Validate(const Localisation& loc) {
         "coarse_source",
         fmt::format("coarse_source \"{}\" is not a coarse source ({}, {})", loc.coarse_source,
                     kCoarseSourceOverheadCamera, kCoarseSourceGiven));
+  }
+  if (!std::isfinite(loc.coarse_score) || loc.coarse_score < 0.0 || loc.coarse_score > 1.0) {
+    throw InvalidArgumentError(
+        "coarse_score",
+        fmt::format("coarse_score must be finite and in [0, 1], got {}", loc.coarse_score));
   }
   internal::RequireFiniteNonNegative("rms_mm", loc.rms_mm);
   if (!std::isfinite(loc.inlier_fraction) || loc.inlier_fraction < 0.0 ||
@@ -104,9 +111,9 @@ Localisation LocalisationRepository::Create(const Localisation& localisation) {
           "coarse_x_mm, coarse_y_mm, coarse_z_mm, coarse_qw, coarse_qx, coarse_qy, coarse_qz, "
           "coarse_source, rms_mm, inlier_fraction, iterations, converged, degenerate, condition, "
           "translation_correction_mm, rotation_correction_rad, scans, produced_by, "
-          "create_time_us) "
+          "create_time_us, coarse_score, coarse_symmetric) "
           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
-          "?, ?)");
+          "?, ?, ?, ?)");
       s->bindNoCopy(1, stored.id);
       s->bindNoCopy(2, stored.reference_part_id);
       internal::BindPose(*s, 3, stored.T_base_part);
@@ -123,6 +130,8 @@ Localisation LocalisationRepository::Create(const Localisation& localisation) {
       internal::BindBlob(*s, 26, stored.scans);
       s->bindNoCopy(27, stored.produced_by);
       s->bind(28, stored.create_time_us);
+      s->bind(29, stored.coarse_score);
+      s->bind(30, stored.coarse_symmetric ? 1 : 0);
       s->exec();
     }
     internal::InsertCalibrationLinks(

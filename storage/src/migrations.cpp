@@ -242,6 +242,8 @@ ALTER TABLE reference_parts ADD COLUMN qw REAL NOT NULL DEFAULT 1;
 ALTER TABLE reference_parts ADD COLUMN qx REAL NOT NULL DEFAULT 0;
 ALTER TABLE reference_parts ADD COLUMN qy REAL NOT NULL DEFAULT 0;
 ALTER TABLE reference_parts ADD COLUMN qz REAL NOT NULL DEFAULT 0;
+-- The 2D reference for the overhead camera (the localisation code owns its JSON); '' for none.
+ALTER TABLE reference_parts ADD COLUMN silhouette_json TEXT NOT NULL DEFAULT '';
 
 CREATE TABLE localisations (
   id TEXT PRIMARY KEY NOT NULL,
@@ -264,6 +266,10 @@ CREATE TABLE localisations (
   -- How far the fine pose moved from the coarse one.
   translation_correction_mm REAL NOT NULL CHECK (translation_correction_mm >= 0),
   rotation_correction_rad REAL NOT NULL CHECK (rotation_correction_rad >= 0),
+  -- The overhead camera's match score (0 for a given coarse pose), and whether the silhouette
+  -- was symmetric for it.
+  coarse_score REAL NOT NULL CHECK (coarse_score >= 0 AND coarse_score <= 1),
+  coarse_symmetric INTEGER NOT NULL CHECK (coarse_symmetric IN (0, 1)),
   -- The new part's key-area scans, as the localisation code serialises them; may be empty.
   scans BLOB NOT NULL,
   produced_by TEXT NOT NULL,
@@ -289,6 +295,18 @@ BEGIN
   SELECT RAISE(ABORT, 'localisations are immutable');
 END;
 
+-- The overhead camera's images of the empty table, the background the 2D coarse pose tells a
+-- part from; the newest is the one in use.
+CREATE TABLE table_backgrounds (
+  id TEXT PRIMARY KEY NOT NULL,
+  image_png BLOB NOT NULL,
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id),
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL
+);
+CREATE INDEX table_backgrounds_by_time ON table_backgrounds (create_time_us, id);
+CREATE INDEX table_backgrounds_by_calibration ON table_backgrounds (calibration_id);
+
 ALTER TABLE runs ADD COLUMN localisation_id TEXT REFERENCES localisations (id);
 CREATE INDEX runs_by_localisation ON runs (localisation_id);
 )sql";
@@ -297,7 +315,10 @@ constexpr Migration kMigrations[] = {
     {1, "tables for calibrations, edge models, reference parts, paths, runs, audit log", kSchemaV1},
     {2, "views path_poses and run_tracking_error over the packed data", kSchemaV2},
     {3, "calibration reports: inputs, figures, poses and covariance", kSchemaV3},
-    {4, "part localisation: reference part frames, localisations, runs.localisation_id", kSchemaV4},
+    {4,
+     "part localisation: reference part frames and silhouettes, localisations, table "
+     "backgrounds, runs.localisation_id",
+     kSchemaV4},
 };
 
 int ReadUserVersion(SQLite::Database& db) { return db.execAndGet("PRAGMA user_version").getInt(); }

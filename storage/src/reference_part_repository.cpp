@@ -1,7 +1,6 @@
 #include "cellsrv/storage/reference_part_repository.h"
 
 #include <algorithm>
-#include <array>
 
 #include <fmt/format.h>
 
@@ -18,7 +17,7 @@ using internal::Translated;
 
 constexpr const char* kColumns =
     "id, display_name, key_areas_json, reference_scans, template_png, produced_by, "
-    "create_time_us, x_mm, y_mm, z_mm, qw, qx, qy, qz";
+    "create_time_us, x_mm, y_mm, z_mm, qw, qx, qy, qz, silhouette_json";
 constexpr const char* kCalibrationIdsSql =
     "SELECT calibration_id FROM reference_part_calibrations WHERE reference_part_id = ? "
     "ORDER BY calibration_id";
@@ -33,23 +32,9 @@ ReferencePart ReadReferencePart(internal::Connection& connection, const SQLite::
   p.produced_by = s.getColumn(5).getString();
   p.create_time_us = s.getColumn(6).getInt64();
   p.T_base_part = internal::ReadPose(s, 7);
+  p.silhouette_json = s.getColumn(14).getString();
   p.calibration_ids = internal::ReadIds(connection, kCalibrationIdsSql, p.id);
   return p;
-}
-
-void RequirePngOrEmpty(const Blob& png) {
-  static constexpr std::array<std::uint8_t, 8> kSignature = {0x89, 'P',  'N',  'G',
-                                                             '\r', '\n', 0x1a, '\n'};
-  if (png.empty()) {
-    return;
-  }
-  if (png.size() < kSignature.size() ||
-      !std::equal(kSignature.begin(), kSignature.end(), png.begin())) {
-    throw InvalidArgumentError(
-        "template_png",
-        fmt::format("template_png is not a PNG file (no PNG signature in its {} bytes)",
-                    png.size()));
-  }
 }
 
 // Sets the reference part of each path in `path_ids` to `reference_part_id` (whose resource
@@ -95,7 +80,7 @@ ReferencePart ReferencePartRepository::Create(const ReferencePart& reference_par
   internal::RequireNonEmpty("produced_by", reference_part.produced_by);
   internal::ValidateIdList("calibration_ids", reference_part.calibration_ids);
   internal::ValidateIdList("attach_path_ids", attach_path_ids);
-  RequirePngOrEmpty(reference_part.template_png);
+  internal::RequirePng("template_png", reference_part.template_png, true);
   internal::ValidatePose("T_base_part", reference_part.T_base_part);
   const std::string name = ResourceName(reference_part.id);
   ReferencePart stored = reference_part;
@@ -104,6 +89,9 @@ ReferencePart ReferencePartRepository::Create(const ReferencePart& reference_par
   auto& connection = ConnectionOf(db_);
   return Translated(fmt::format("creating {}", name), [&] {
     internal::RequireValidJson(connection, "key_areas_json", stored.key_areas_json);
+    if (!stored.silhouette_json.empty()) {
+      internal::RequireValidJson(connection, "silhouette_json", stored.silhouette_json);
+    }
     Transaction transaction(db_);
     if (internal::Exists(connection, "SELECT 1 FROM reference_parts WHERE id = ?", stored.id)) {
       throw AlreadyExistsError(name);
@@ -111,8 +99,9 @@ ReferencePart ReferencePartRepository::Create(const ReferencePart& reference_par
     {
       StatementUse s = connection.Use(
           "INSERT INTO reference_parts (id, display_name, key_areas_json, reference_scans, "
-          "template_png, produced_by, create_time_us, x_mm, y_mm, z_mm, qw, qx, qy, qz) "
-          "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+          "template_png, produced_by, create_time_us, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
+          "silhouette_json) "
+          "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
       s->bindNoCopy(1, stored.id);
       s->bindNoCopy(2, stored.display_name);
       s->bindNoCopy(3, stored.key_areas_json);
@@ -121,6 +110,7 @@ ReferencePart ReferencePartRepository::Create(const ReferencePart& reference_par
       s->bindNoCopy(6, stored.produced_by);
       s->bind(7, stored.create_time_us);
       internal::BindPose(*s, 8, stored.T_base_part);
+      s->bindNoCopy(15, stored.silhouette_json);
       s->exec();
     }
     internal::InsertCalibrationLinks(

@@ -1,6 +1,7 @@
 #include "repository_util.h"
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <limits>
@@ -135,6 +136,20 @@ void RequireValidJson(Connection& connection, std::string_view field, const std:
   if (!statement->executeStep() || statement->getColumn(0).getInt() != 1) {
     throw InvalidArgumentError(
         std::string(field), fmt::format("{} is not valid JSON: \"{}\"", field, json.substr(0, 80)));
+  }
+}
+
+void RequirePng(std::string_view field, const Blob& png, bool allow_empty) {
+  static constexpr std::array<std::uint8_t, 8> kSignature = {0x89, 'P',  'N',  'G',
+                                                             '\r', '\n', 0x1a, '\n'};
+  if (png.empty() && allow_empty) {
+    return;
+  }
+  if (png.size() < kSignature.size() ||
+      !std::equal(kSignature.begin(), kSignature.end(), png.begin())) {
+    throw InvalidArgumentError(
+        std::string(field), fmt::format("{} is not a PNG file (no PNG signature in its {} bytes)",
+                                        field, png.size()));
   }
 }
 

@@ -66,6 +66,10 @@ int ExecuteWithId(Connection& connection, const std::string& sql, std::string_vi
 /// json_valid, the same test the schema's CHECK constraints apply).
 void RequireValidJson(Connection& connection, std::string_view field, const std::string& json);
 
+/// Throws InvalidArgumentError(field) unless `png` starts with the PNG signature (an empty blob
+/// passes when `allow_empty`).
+void RequirePng(std::string_view field, const Blob& png, bool allow_empty);
+
 /// Throws NotFoundError(resource_name) naming the referring field unless `sql` finds `id`.
 void RequireReferenced(Connection& connection, const std::string& sql, std::string_view id,
                        const std::string& resource_name, std::string_view field,

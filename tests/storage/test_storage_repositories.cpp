@@ -20,6 +20,7 @@
 #include "cellsrv/storage/path_repository.h"
 #include "cellsrv/storage/reference_part_repository.h"
 #include "cellsrv/storage/run_repository.h"
+#include "cellsrv/storage/table_background_repository.h"
 #include "storage_test_util.h"
 
 namespace cellsrv::storage {
@@ -866,6 +867,8 @@ class StorageLocalisationsTest : public StorageRepositoriesTest {
     loc.T_base_part = AwkwardPose(static_cast<std::uint64_t>(create_time_us));
     loc.coarse_T_base_part = AwkwardPose(static_cast<std::uint64_t>(create_time_us) + 1000);
     loc.coarse_source = kCoarseSourceOverheadCamera;
+    loc.coarse_score = 1.0 / 1.7;
+    loc.coarse_symmetric = true;
     loc.rms_mm = 0.1 / 3.0;
     loc.inlier_fraction = 2.0 / 3.0;
     loc.iterations = 17;
@@ -889,6 +892,8 @@ void ExpectSameLocalisation(const Localisation& got, const Localisation& want) {
   EXPECT_TRUE(BitEqual(got.T_base_part, want.T_base_part));
   EXPECT_TRUE(BitEqual(got.coarse_T_base_part, want.coarse_T_base_part));
   EXPECT_EQ(got.coarse_source, want.coarse_source);
+  EXPECT_TRUE(SameBits(got.coarse_score, want.coarse_score));
+  EXPECT_EQ(got.coarse_symmetric, want.coarse_symmetric);
   EXPECT_TRUE(SameBits(got.rms_mm, want.rms_mm));
   EXPECT_TRUE(SameBits(got.inlier_fraction, want.inlier_fraction));
   EXPECT_EQ(got.iterations, want.iterations);
@@ -915,6 +920,8 @@ TEST_F(StorageLocalisationsTest, RoundTripIsExact) {
   // A given coarse pose, no scans, no calibrations, not converged, degenerate, time stamped now.
   Localisation given = MakeLocalisation("loc-2", "plate", 0);
   given.coarse_source = kCoarseSourceGiven;
+  given.coarse_score = 0.0;
+  given.coarse_symmetric = false;
   given.scans.clear();
   given.calibration_ids.clear();
   given.converged = false;
@@ -977,6 +984,10 @@ TEST_F(StorageLocalisationsTest, CreateValidatesEveryField) {
        "coarse_source \"camera\" is not a coarse source (overhead_camera, given)"},
       {[](Localisation& loc) { loc.coarse_source.clear(); }, "coarse_source",
        "coarse_source \"\" is not a coarse source"},
+      {[](Localisation& loc) { loc.coarse_score = 1.25; }, "coarse_score",
+       "coarse_score must be finite and in [0, 1], got 1.25"},
+      {[nan](Localisation& loc) { loc.coarse_score = nan; }, "coarse_score",
+       "coarse_score must be finite and in [0, 1], got nan"},
       {[](Localisation& loc) { loc.rms_mm = -0.01; }, "rms_mm",
        "rms_mm must be finite and >= 0, got -0.01"},
       {[nan](Localisation& loc) { loc.rms_mm = nan; }, "rms_mm", "rms_mm must be finite and >= 0"},
@@ -1051,9 +1062,10 @@ TEST_F(StorageLocalisationsTest, RecordsAreImmutableAndTheSchemaChecksThem) {
         "INSERT INTO localisations (id, reference_part_id, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
         "coarse_x_mm, coarse_y_mm, coarse_z_mm, coarse_qw, coarse_qx, coarse_qy, coarse_qz, "
         "coarse_source, rms_mm, inlier_fraction, iterations, converged, degenerate, condition, "
-        "translation_correction_mm, rotation_correction_rad, scans, produced_by, create_time_us) "
+        "translation_correction_mm, rotation_correction_rad, scans, produced_by, create_time_us, "
+        "coarse_score, coarse_symmetric) "
         "VALUES ('loc-2', '{}', 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, '{}', 0.1, {}, 3, 1, "
-        "0, 0.5, 0, 0, X'', 'test', 1)",
+        "0, 0.5, 0, 0, X'', 'test', 1, 0, 0)",
         reference_part_id, coarse_source, inlier_fraction);
   };
   ExpectThrows<DatabaseError>([&] { db_->Execute(insert("bracket", "guessed", 0.5)); },
@@ -1174,6 +1186,76 @@ TEST_F(StorageLocalisationsTest, DeleteRefusalsKeepRecordsTraceable) {
   EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM localisation_calibrations"), 0);
   calibrations_.Delete("laser-1");
   parts_.Delete("gear");
+}
+
+// --- Table backgrounds ------------------------------------------------------------------------
+
+TEST_F(StorageRepositoriesTest, TableBackgroundsKeepTheNewestAndTheirCalibration) {
+  calibrations_.Create(MakeCalibration("camera-1", CalibrationKind::kOverheadCamera, 1));
+  TableBackgroundRepository backgrounds(*db_);
+  EXPECT_FALSE(backgrounds.Newest().has_value());
+  TableBackground b;
+  b.id = "bg-1";
+  b.image_png = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n', 0, 1, 2, 0};
+  b.calibration_id = "camera-1";
+  b.produced_by = "operations/bg-1";
+  b.create_time_us = 100;
+  const TableBackground first = backgrounds.Create(b);
+  EXPECT_EQ(first.image_png, b.image_png);
+  b.id = "bg-2";
+  b.image_png.push_back(9);
+  b.create_time_us = 200;
+  backgrounds.Create(b);
+  ASSERT_TRUE(backgrounds.Newest().has_value());
+  EXPECT_EQ(backgrounds.Newest()->id, "bg-2");
+  EXPECT_EQ(backgrounds.Newest()->image_png, b.image_png);
+  EXPECT_EQ(backgrounds.Get("bg-1").create_time_us, 100);
+  EXPECT_EQ(backgrounds.Get("bg-1").calibration_id, "camera-1");
+
+  ExpectThrows<AlreadyExistsError>([&] { backgrounds.Create(b); },
+                                   "tableBackgrounds/bg-2 already exists");
+  TableBackground bad = b;
+  bad.id = "bg-3";
+  bad.image_png = {1, 2, 3};
+  ExpectThrows<InvalidArgumentError>([&] { backgrounds.Create(bad); },
+                                     "image_png is not a PNG file (no PNG signature in its 3 bytes)");
+  bad.image_png.clear();
+  ExpectThrows<InvalidArgumentError>([&] { backgrounds.Create(bad); }, "image_png is not a PNG");
+  bad.image_png = b.image_png;
+  bad.calibration_id = "camera-9";
+  ExpectThrows<NotFoundError>([&] { backgrounds.Create(bad); }, "calibrations/camera-9 not found");
+  bad.calibration_id = "camera-1";
+  bad.produced_by.clear();
+  ExpectThrows<InvalidArgumentError>([&] { backgrounds.Create(bad); },
+                                     "produced_by must not be empty");
+  EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM table_backgrounds"), 2);
+
+  // The calibration stays while a background names it.
+  calibrations_.Create(MakeCalibration("camera-2", CalibrationKind::kOverheadCamera, 2));
+  ExpectThrows<FailedPreconditionError>([&] { calibrations_.Delete("camera-1"); },
+                                        "cannot delete calibrations/camera-1: tableBackgrounds/");
+  backgrounds.Delete("bg-1");
+  backgrounds.Delete("bg-2");
+  ExpectThrows<NotFoundError>([&] { backgrounds.Delete("bg-2"); },
+                              "tableBackgrounds/bg-2 not found");
+  ExpectThrows<NotFoundError>([&] { backgrounds.Get("bg-2"); }, "tableBackgrounds/bg-2 not found");
+  EXPECT_FALSE(backgrounds.Newest().has_value());
+  calibrations_.Delete("camera-1");
+}
+
+TEST_F(StorageRepositoriesTest, ReferencePartSilhouetteRoundTripsAndIsValidated) {
+  ReferencePart part = MakeReferencePart("bracket", {});
+  part.silhouette_json = R"({"version":1,"outline_part_mm":[[0.5,1.25],[2,3]]})";
+  parts_.Create(part);
+  EXPECT_EQ(parts_.Get("bracket").silhouette_json, part.silhouette_json);
+  ReferencePart none = MakeReferencePart("plate", {});
+  none.silhouette_json.clear();
+  parts_.Create(none);
+  EXPECT_EQ(parts_.Get("plate").silhouette_json, "");
+  ReferencePart bad = MakeReferencePart("gear", {});
+  bad.silhouette_json = "{outline";
+  ExpectThrows<InvalidArgumentError>([&] { parts_.Create(bad); },
+                                     "silhouette_json is not valid JSON");
 }
 
 // --- Audit log --------------------------------------------------------------------------------

@@ -95,14 +95,13 @@ LocaliseRequest FromProto(const cell::v1::LocalisePartRequest& request) {
   return r;
 }
 
-cell::v1::ReferencePart ToProto(const storage::ReferencePart& part,
-                                const std::vector<localisation::KeyArea>& areas,
-                                bool with_scans) {
+cell::v1::ReferencePart ToProto(const ReferencePartRecord& record, bool with_scans) {
+  const storage::ReferencePart& part = record.stored;
   cell::v1::ReferencePart out;
   out.set_name(storage::ReferencePartRepository::ResourceName(part.id));
   out.set_display_name(part.display_name);
   *out.mutable_part_pose() = ToProto(part.T_base_part);
-  for (const localisation::KeyArea& a : areas) *out.add_key_areas() = ToProto(a);
+  for (const localisation::KeyArea& a : record.key_areas) *out.add_key_areas() = ToProto(a);
   for (const std::string& id : part.calibration_ids) {
     out.add_calibrations(storage::CalibrationRepository::ResourceName(id));
   }
@@ -112,7 +111,11 @@ cell::v1::ReferencePart ToProto(const storage::ReferencePart& part,
   if (with_scans) {
     out.set_reference_scans(part.reference_scans.data(), part.reference_scans.size());
   }
-  out.set_has_template(!part.template_png.empty());
+  out.set_has_silhouette(record.silhouette.has_value());
+  if (record.silhouette) {
+    out.set_silhouette_area_mm2(record.silhouette->area_mm2);
+    out.set_silhouette_symmetric(record.silhouette->symmetric);
+  }
   return out;
 }
 
@@ -125,6 +128,8 @@ cell::v1::Localisation ToProto(const storage::Localisation& l) {
   out.set_coarse_source(l.coarse_source == ToString(CoarseSource::kOverheadCamera)
                             ? cell::v1::COARSE_SOURCE_OVERHEAD_CAMERA
                             : cell::v1::COARSE_SOURCE_GIVEN);
+  out.set_coarse_score(l.coarse_score);
+  out.set_coarse_symmetric(l.coarse_symmetric);
   out.set_rms_mm(l.rms_mm);
   out.set_inlier_fraction(l.inlier_fraction);
   out.set_iterations(static_cast<std::int32_t>(l.iterations));
@@ -143,7 +148,11 @@ cell::v1::Localisation ToProto(const storage::Localisation& l) {
 
 cell::v1::CreateReferencePartResult ToProto(const ReferencePartResult& result) {
   cell::v1::CreateReferencePartResult out;
-  *out.mutable_reference_part() = ToProto(result.reference_part, result.key_areas, false);
+  ReferencePartRecord record;
+  record.stored = result.reference_part;
+  record.key_areas = result.key_areas;
+  record.silhouette = result.silhouette;
+  *out.mutable_reference_part() = ToProto(record, false);
   for (const KeyAreaScan& s : result.scans) *out.add_scans() = ToProto(s);
   for (const std::string& id : result.linked_path_ids) {
     out.add_linked_paths(storage::PathRepository::ResourceName(id));
@@ -175,6 +184,26 @@ cell::v1::LocalisePartResult ToProto(const LocaliseResult& result) {
     q->set_rms_mm(f.rms_mm);
   }
   *out.mutable_cell_time() = ToProtoDuration(SecondsToDuration(result.cell_time_s));
+  return out;
+}
+
+cell::v1::TableBackground ToProto(const storage::TableBackground& background, int width_px,
+                                  int height_px) {
+  cell::v1::TableBackground out;
+  out.set_name(storage::TableBackgroundRepository::ResourceName(background.id));
+  out.set_width_px(width_px);
+  out.set_height_px(height_px);
+  out.set_calibration(storage::CalibrationRepository::ResourceName(background.calibration_id));
+  out.set_produced_by(background.produced_by);
+  *out.mutable_create_time() =
+      ToProto(SystemTime(std::chrono::microseconds(background.create_time_us)));
+  return out;
+}
+
+cell::v1::CaptureTableBackgroundResult ToProto(const TableBackgroundResult& result) {
+  cell::v1::CaptureTableBackgroundResult out;
+  *out.mutable_table_background() =
+      ToProto(result.background, result.width_px, result.height_px);
   return out;
 }
 

@@ -29,6 +29,8 @@ void LocalisationServiceImpl::RegisterResults(OperationResults& results) {
       [](const ReferencePartResult& r) { return ToProto(r); });
   results.Register<LocaliseResult, cell::v1::LocalisePartResult>(
       [](const LocaliseResult& r) { return ToProto(r); });
+  results.Register<TableBackgroundResult, cell::v1::CaptureTableBackgroundResult>(
+      [](const TableBackgroundResult& r) { return ToProto(r); });
 }
 
 grpc::Status LocalisationServiceImpl::CreateReferencePart(
@@ -46,8 +48,7 @@ grpc::Status LocalisationServiceImpl::GetReferencePart(
   return Handle("LocalisationService.GetReferencePart", ctx_.gate, [&] {
     const std::string id = ParseResourceName(request->name(), "referenceParts", "name");
     const ReferencePartRecord record = ctx_.cell.GetReferencePart(id);
-    *response->mutable_reference_part() =
-        ToProto(record.stored, record.key_areas, request->include_scans());
+    *response->mutable_reference_part() = ToProto(record, request->include_scans());
   });
 }
 
@@ -59,15 +60,7 @@ grpc::Status LocalisationServiceImpl::ListReferenceParts(
     const auto result = ctx_.cell.WithDatabase(
         [&](storage::Database& db) { return storage::ReferencePartRepository(db).List(page); });
     for (const storage::ReferencePart& p : result.items) {
-      std::vector<localisation::KeyArea> areas;
-      try {
-        areas = localisation::KeyAreasFromJson(p.key_areas_json);
-      } catch (const std::invalid_argument& e) {
-        throw Error(ErrorCode::kInternal, "REFERENCE_PART_CORRUPT",
-                    fmt::format("referenceParts/{}: its key areas cannot be read: {}", p.id,
-                                e.what()));
-      }
-      *response->add_reference_parts() = ToProto(p, areas, false);
+      *response->add_reference_parts() = ToProto(Cell::ParseReferencePart(p), false);
     }
     response->set_next_page_token(result.next_page_token);
   });
@@ -126,6 +119,15 @@ grpc::Status LocalisationServiceImpl::TransferPath(grpc::ServerContext*,
         ParseResourceName(request->localisation(), "localisations", "localisation");
     const std::vector<Pose> poses = ctx_.cell.TransferPath(path_id, localisation_id);
     for (const Pose& p : poses) *response->add_feature_poses() = ToProto(p);
+  });
+}
+
+grpc::Status LocalisationServiceImpl::CaptureTableBackground(
+    grpc::ServerContext* context, const cell::v1::CaptureTableBackgroundRequest* request,
+    cell::v1::CaptureTableBackgroundResponse* response) {
+  return Handle("LocalisationService.CaptureTableBackground", ctx_.gate, [&] {
+    *response->mutable_operation() = ctx_.results.ToProto(ctx_.cell.StartCaptureTableBackground(
+        request->table_background_id(), CommandFrom(*context)));
   });
 }
 

@@ -40,6 +40,7 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"align_sensor", typeid(AlignSensorResult)},
       {"create_reference_part", typeid(ReferencePartResult)},
       {"localise_part", typeid(LocaliseResult)},
+      {"capture_table_background", typeid(TableBackgroundResult)},
   };
   return kinds;
 }

@@ -10,10 +10,12 @@
 
 #include <fmt/chrono.h>
 #include <fmt/format.h>
+#include <opencv2/core.hpp>
 
 #include "cellsrv/cell/errors.h"
 #include "cellsrv/cell/paired_scans.h"
 #include "cellsrv/drivers/robot.h"
+#include "cellsrv/storage/database.h"
 #include "cellsrv/storage/resources.h"
 
 namespace cellsrv::internal {
@@ -21,6 +23,9 @@ namespace cellsrv::internal {
 /// How often a procedure polls the robot and the scans. In wall time, not on the cell clock:
 /// waiting on a paused simulated clock would step it.
 constexpr auto kPollPeriod = std::chrono::milliseconds(4);
+
+/// A camera image as a PNG file (kInternal IMAGE_ENCODING_FAILED when it cannot be encoded).
+storage::Blob EncodePng(const cv::Mat& image);
 
 inline void CheckNotJogging(const RobotState& state) {
   if (state.mode == RobotMode::kJogging) {

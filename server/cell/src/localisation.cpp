@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -88,17 +89,31 @@ std::string Cell::NewReferencePartId(const std::string& requested) {
   });
 }
 
-ReferencePartRecord Cell::GetReferencePart(const std::string& id) {
+ReferencePartRecord Cell::ParseReferencePart(storage::ReferencePart stored) {
   ReferencePartRecord record;
-  record.stored =
-      WithDatabase([&](storage::Database& db) { return storage::ReferencePartRepository(db).Get(id); });
+  record.stored = std::move(stored);
+  const std::string& id = record.stored.id;
   try {
     record.key_areas = localisation::KeyAreasFromJson(record.stored.key_areas_json);
   } catch (const std::invalid_argument& e) {
     throw Error(ErrorCode::kInternal, "REFERENCE_PART_CORRUPT",
                 fmt::format("referenceParts/{}: its key areas cannot be read: {}", id, e.what()));
   }
+  if (!record.stored.silhouette_json.empty()) {
+    try {
+      record.silhouette = vision::SilhouetteFromJson(record.stored.silhouette_json);
+    } catch (const std::invalid_argument& e) {
+      throw Error(ErrorCode::kInternal, "REFERENCE_PART_CORRUPT",
+                  fmt::format("referenceParts/{}: its silhouette cannot be read: {}", id,
+                              e.what()));
+    }
+  }
   return record;
+}
+
+ReferencePartRecord Cell::GetReferencePart(const std::string& id) {
+  return ParseReferencePart(WithDatabase(
+      [&](storage::Database& db) { return storage::ReferencePartRepository(db).Get(id); }));
 }
 
 void Cell::DeleteReferencePart(const std::string& id) {
@@ -117,6 +132,7 @@ std::shared_ptr<const Cell::IndexedPart> Cell::IndexedReferencePart(const std::s
   auto part = std::make_shared<IndexedPart>();
   part->stored = record.stored;
   part->key_areas = record.key_areas;
+  part->silhouette = record.silhouette;
   std::vector<localisation::ScanCloud> scans;
   try {
     scans = localisation::DecodeScans(record.stored.reference_scans);
@@ -268,11 +284,20 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
   }
   const storage::Calibration laser = ActiveLaserCalibration();
   const Eigen::Isometry3d T_wrist_laser = laser.T_wrist_x->ToIsometry();
+  // The silhouette is taken when the overhead camera can be used; without it the part can be
+  // localised from a given coarse pose only.
+  std::string no_overhead;
+  const std::optional<OverheadView> overhead = LoadOverheadView(&no_overhead);
+  if (!overhead) {
+    spdlog::info("referenceParts/{} gets no silhouette: {}", id, no_overhead);
+  }
+  const std::string camera_id = options_.calibration.overhead_camera;
+  std::vector<std::string> devices = {kRobotDevice, kScannerDevice};
+  if (overhead) devices.push_back(CameraDevice(camera_id));
   const bool detach = Detach(command);
 
   std::lock_guard lock(devices_mutex_);
-  CheckCommand(command, "CreateReferencePart", kRobotDevice);
-  CheckCommand(command, "CreateReferencePart", kScannerDevice);
+  for (const std::string& device : devices) CheckCommand(command, "CreateReferencePart", device);
   internal::CheckNotJogging(hardware_->robot().ReadState());
   if (hardware_->scanner().mode() == ScannerMode::kFreeRunning) {
     throw Error(ErrorCode::kFailedPrecondition, "SCANNER_RUNNING",
@@ -284,11 +309,11 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
       {.kind = "create_reference_part",
        .target = storage::ReferencePartRepository::ResourceName(id),
        .result_type = OperationResultType("create_reference_part"),
-       .devices = {kRobotDevice, kScannerDevice},
+       .devices = devices,
        .lease_id = command.lease_id,
        .detached = detach},
-      [this, request, id, areas, T_base_part, laser,
-       T_wrist_laser](OperationContext& context) -> std::any {
+      [this, request, id, areas, T_base_part, laser, T_wrist_laser,
+       overhead](OperationContext& context) -> std::any {
         const CellTime started = hardware_->clock().now();
         ReferencePartResult result;
         result.key_areas = areas;
@@ -318,13 +343,37 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
                                   result.condition));
         }
         storage::ReferencePart stored;
+        if (overhead) {
+          // The part's silhouette on the plane of its top (the highest the laser saw of it).
+          const cv::Mat image = OverheadImage(context, "the reference's image", 88.0);
+          double top_mm = -std::numeric_limits<double>::infinity();
+          for (const localisation::ScanCloud& scan : scans) {
+            for (const Eigen::Vector3d& p : scan.points) {
+              if (!std::isnan(p.x())) top_mm = std::max(top_mm, p.z());
+            }
+          }
+          const Eigen::Vector3d x = T_base_part.linear().col(0);
+          try {
+            result.silhouette = vision::LearnSilhouette(
+                image, overhead->background, overhead->model, top_mm,
+                T_base_part.translation().head<2>(), std::atan2(x.y(), x.x()));
+          } catch (const std::invalid_argument& e) {
+            throw Error(ErrorCode::kFailedPrecondition, "SILHOUETTE_NOT_LEARNED",
+                        fmt::format("the overhead camera cannot learn the part: {} (table "
+                                    "background tableBackgrounds/{}); nothing was stored",
+                                    e.what(), overhead->background_id));
+          }
+          stored.template_png = internal::EncodePng(image);
+          stored.silhouette_json = vision::SilhouetteToJson(*result.silhouette);
+          stored.calibration_ids.push_back(overhead->calibration.id);
+        }
         stored.id = id;
         stored.display_name = request.display_name.empty() ? id : request.display_name;
         stored.key_areas_json = localisation::KeyAreasToJson(areas);
         stored.reference_scans = localisation::EncodeScans(in_part);
         stored.T_base_part = Pose::FromIsometry(T_base_part);
         stored.T_base_part.orientation.normalize();
-        stored.calibration_ids = {laser.id};
+        stored.calibration_ids.push_back(laser.id);
         stored.produced_by = "operations/" + context.operation_id();
         context.ThrowIfCancelled("the reference part");
         context.ReportProgress("storing", 95.0);
@@ -334,6 +383,7 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
         result.linked_path_ids = request.path_ids;
         part->stored = result.reference_part;
         part->key_areas = areas;
+        part->silhouette = result.silhouette;
         {
           std::lock_guard cache(references_mutex_);
           references_[id] = std::move(part);
@@ -375,15 +425,12 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
                 "reference_part is required: the reference part to localise against",
                 "reference_part");
   }
-  if (!request.coarse_T_base_part) {
-    throw Error(ErrorCode::kFailedPrecondition, "COARSE_POSE_REQUIRED",
-                "the overhead camera's coarse pose is not available in this version; give the "
-                "part's coarse pose (coarse_part_pose)",
-                "coarse_part_pose");
+  if (request.coarse_T_base_part) {
+    internal::CheckRange(request.coarse_T_base_part->position_mm.allFinite() &&
+                             std::abs(request.coarse_T_base_part->orientation.norm() - 1.0) < 1e-6,
+                         "coarse_part_pose",
+                         "coarse_part_pose must be finite with a unit quaternion");
   }
-  internal::CheckRange(request.coarse_T_base_part->position_mm.allFinite() &&
-                           std::abs(request.coarse_T_base_part->orientation.norm() - 1.0) < 1e-6,
-                       "coarse_part_pose", "coarse_part_pose must be finite with a unit quaternion");
   const std::string id = WithDatabase([&](storage::Database& db) {
     storage::LocalisationRepository records(db);
     const auto taken = [&](const std::string& candidate) {
@@ -400,7 +447,25 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
   });
   const std::shared_ptr<const IndexedPart> reference =
       IndexedReferencePart(request.reference_part_id);
-  const Eigen::Isometry3d coarse = request.coarse_T_base_part->ToIsometry();
+  // Without a given coarse pose, the overhead camera gives it.
+  std::optional<OverheadView> overhead;
+  if (!request.coarse_T_base_part) {
+    std::string why;
+    if (!reference->silhouette) {
+      why = fmt::format("referenceParts/{} has no silhouette (it was taught without an overhead "
+                        "calibration and table background)",
+                        reference->stored.id);
+    } else {
+      overhead = LoadOverheadView(&why);
+    }
+    if (!overhead) {
+      throw Error(ErrorCode::kFailedPrecondition, "COARSE_POSE_UNAVAILABLE",
+                  fmt::format("the overhead camera cannot give the coarse pose: {}; give the "
+                              "part's coarse pose (coarse_part_pose)",
+                              why),
+                  "coarse_part_pose");
+    }
+  }
   const storage::Calibration laser = ActiveLaserCalibration();
   const Eigen::Isometry3d T_wrist_laser = laser.T_wrist_x->ToIsometry();
   const double max_rate = hardware_->scanner().info().max_rate_hz;
@@ -411,116 +476,73 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
                                      "{} Hz",
                                      a.name, request.sweep_speed_mm_per_s, max_rate));
   }
+  std::vector<std::string> devices = {kRobotDevice, kScannerDevice};
+  if (overhead) devices.push_back(CameraDevice(options_.calibration.overhead_camera));
   const bool detach = Detach(command);
 
   std::lock_guard lock(devices_mutex_);
-  CheckCommand(command, "LocalisePart", kRobotDevice);
-  CheckCommand(command, "LocalisePart", kScannerDevice);
+  for (const std::string& device : devices) CheckCommand(command, "LocalisePart", device);
   internal::CheckNotJogging(hardware_->robot().ReadState());
   if (hardware_->scanner().mode() == ScannerMode::kFreeRunning) {
     throw Error(ErrorCode::kFailedPrecondition, "SCANNER_RUNNING",
                 "the scanner is free-running; stop it (StopProfileScanner) first");
   }
-  CheckSweepsReachable(reference->key_areas, coarse, T_wrist_laser, "coarse_part_pose");
+  if (request.coarse_T_base_part) {
+    CheckSweepsReachable(reference->key_areas, request.coarse_T_base_part->ToIsometry(),
+                         T_wrist_laser, "coarse_part_pose");
+  }
 
   return operations_.Start(
       {.kind = "localise_part",
        .target = storage::LocalisationRepository::ResourceName(id),
        .result_type = OperationResultType("localise_part"),
-       .devices = {kRobotDevice, kScannerDevice},
+       .devices = devices,
        .lease_id = command.lease_id,
        .detached = detach},
-      [this, request, id, reference, coarse, laser,
+      [this, request, id, reference, overhead, laser,
        T_wrist_laser](OperationContext& context) -> std::any {
         const CellTime started = hardware_->clock().now();
-        const std::vector<localisation::KeyArea>& areas = reference->key_areas;
         LocaliseResult result;
-        Eigen::Isometry3d pose = coarse;
-        std::vector<localisation::ScanCloud> scans;
-        for (int round = 0; round < request.max_rounds; ++round) {
-          LocalisationRound r;
-          r.start_T_base_part = pose;
-          if (round > 0) CheckSweepsReachable(areas, pose, T_wrist_laser, "coarse_part_pose");
-          const double span = 80.0 / request.max_rounds;
-          scans = ScanKeyAreas(context, areas, pose, T_wrist_laser, request.sweep_speed_mm_per_s,
-                               span * round, span * round + 0.8 * span, false, &r.scans);
-          context.ReportProgress(fmt::format("registering (round {})", round + 1),
-                                 span * round + 0.8 * span);
-          const localisation::IcpSettings settings =
-              localisation::LocalisationRoundSettings(round == 0);
-          r.registration = localisation::RegisterPointToPlane(
-              Concatenated(scans), *reference->indexed, pose.inverse(), settings);
-          // A round before the last that came near but did not settle hands its pose on: the
-          // next round's rescans start from it.
-          const bool last_round = round + 1 == request.max_rounds;
-          if (!r.registration.converged &&
-              (last_round || !r.registration.T_reference_moving.matrix().allFinite() ||
-               r.registration.iterations == 0)) {
-            throw Error(ErrorCode::kFailedPrecondition, "LOCALISATION_FAILED",
-                        fmt::format("the key areas' scans do not register on referenceParts/{} "
-                                    "(round {}): {}; nothing was stored",
-                                    reference->stored.id, round + 1,
-                                    r.registration.failure_message));
+        std::vector<Eigen::Isometry3d> starts;
+        if (overhead) {
+          result.coarse = LocateWithOverhead(context, *overhead, *reference);
+          starts.push_back(result.coarse->T_base_part);
+          if (result.coarse->symmetric) starts.push_back(result.coarse->alternative);
+        } else {
+          starts.push_back(request.coarse_T_base_part->ToIsometry());
+        }
+        const double first_percent = overhead ? 10.0 : 0.0;
+        // Each coarse orientation in turn until one passes the gate (a symmetric silhouette
+        // gives two); the first one's failure is the one reported.
+        std::optional<Error> first_failure;
+        std::optional<Attempt> passed;
+        for (std::size_t k = 0; k < starts.size() && !passed; ++k) {
+          const double span = (85.0 - first_percent) / static_cast<double>(starts.size());
+          result.orientations_tried = static_cast<int>(k + 1);
+          try {
+            passed = LocaliseFrom(context, request, id, *reference, starts[k], T_wrist_laser,
+                                  first_percent + span * static_cast<double>(k),
+                                  first_percent + span * static_cast<double>(k + 1));
+          } catch (const Error& e) {
+            if (e.code() != ErrorCode::kFailedPrecondition || k + 1 == starts.size()) {
+              if (!first_failure || e.code() != ErrorCode::kFailedPrecondition) throw;
+              throw Error(first_failure->code(), first_failure->reason(),
+                          fmt::format("{} (the silhouette's other orientation failed too: {})",
+                                      first_failure->what(), e.what()));
+            }
+            first_failure = e;
+            spdlog::info("localisations/{}: the first orientation failed ({}); trying the "
+                         "silhouette's other one",
+                         id, e.what());
           }
-          const Eigen::Isometry3d found = r.registration.T_reference_moving.inverse();
-          for (const localisation::KeyArea& a : areas) {
-            const Eigen::Vector3d centre =
-                a.T_part_laser * Eigen::Vector3d(0.0, 0.0, a.standoff_mm);
-            r.correction_mm = std::max(r.correction_mm, (found * centre - pose * centre).norm());
-          }
-          spdlog::info(
-              "localisations/{} round {}: {} iterations, {:.4f} mm RMS, {:.3f} paired, moved the "
-              "key areas by up to {:.3f} mm",
-              id, round + 1, r.registration.iterations, r.registration.rms_mm,
-              r.registration.inlier_fraction, r.correction_mm);
-          pose = found;
-          result.rounds.push_back(r);
-          if (r.registration.converged && r.correction_mm <= request.rescan_threshold_mm) break;
         }
         context.ThrowIfCancelled("the localisation");
-        const LocalisationRound& last = result.rounds.back();
-        const localisation::IcpResult& icp = last.registration;
+        const Eigen::Isometry3d coarse = passed->start;
+        const Eigen::Isometry3d pose = passed->T_base_part;
+        const localisation::IcpResult& icp = passed->rounds.back().registration;
         result.T_base_part = pose;
-        result.area_fits =
-            localisation::EvaluateFit(scans, *reference->indexed, icp.T_reference_moving);
-
-        // The quality gate, every figure against its limit.
-        const LocalisationGate& limits = request.gate;
-        std::vector<std::string> failed;
-        if (icp.rms_mm > limits.max_rms_mm) {
-          failed.push_back(fmt::format("residual RMS {:.4f} mm above {:.4f} mm", icp.rms_mm,
-                                       limits.max_rms_mm));
-        }
-        if (icp.inlier_fraction < limits.min_inlier_fraction) {
-          failed.push_back(fmt::format("inlier fraction {:.3f} below {:.3f}", icp.inlier_fraction,
-                                       limits.min_inlier_fraction));
-        }
-        for (const KeyAreaScan& scan : last.scans) {
-          if (scan.points < kMinAreaPoints) {
-            failed.push_back(fmt::format("key area \"{}\" saw {} points of the part (at least {})",
-                                         scan.key_area, scan.points, kMinAreaPoints));
-          }
-        }
-        for (const localisation::AreaFit& f : result.area_fits) {
-          if (f.inlier_fraction < limits.min_area_inlier_fraction) {
-            failed.push_back(fmt::format("key area \"{}\" fits with {:.3f} of its points, below "
-                                         "{:.3f}",
-                                         f.key_area, f.inlier_fraction,
-                                         limits.min_area_inlier_fraction));
-          }
-        }
-        const double condition = Condition(icp);
-        if (icp.degenerate || condition < limits.min_condition) {
-          failed.push_back(fmt::format("conditioning {:.2e} below {:.2e}{}", condition,
-                                       limits.min_condition,
-                                       icp.degenerate ? " (a degree of freedom is free)" : ""));
-        }
-        if (!failed.empty()) {
-          throw Error(ErrorCode::kFailedPrecondition, "LOCALISATION_POOR_MATCH",
-                      fmt::format("the part does not match referenceParts/{}: {}; nothing was "
-                                  "stored",
-                                  reference->stored.id, fmt::join(failed, "; ")));
-        }
+        result.rounds = passed->rounds;
+        result.area_fits = passed->area_fits;
 
         storage::Localisation record;
         record.id = id;
@@ -529,17 +551,23 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
         record.T_base_part.orientation.normalize();
         record.coarse_T_base_part = Pose::FromIsometry(coarse);
         record.coarse_T_base_part.orientation.normalize();
-        record.coarse_source = ToString(CoarseSource::kGiven);
+        record.coarse_source =
+            ToString(overhead ? CoarseSource::kOverheadCamera : CoarseSource::kGiven);
+        if (result.coarse) {
+          record.coarse_score = std::clamp(result.coarse->score, 0.0, 1.0);
+          record.coarse_symmetric = result.coarse->symmetric;
+        }
         record.rms_mm = icp.rms_mm;
         record.inlier_fraction = icp.inlier_fraction;
         record.iterations = icp.iterations;
         record.converged = icp.converged;
         record.degenerate = icp.degenerate;
-        record.condition = condition;
+        record.condition = Condition(icp);
         const Eigen::Isometry3d correction = coarse.inverse() * pose;
         record.translation_correction_mm = correction.translation().norm();
         record.rotation_correction_rad = AngleOf(correction.linear());
         record.calibration_ids = {laser.id};
+        if (overhead) record.calibration_ids.push_back(overhead->calibration.id);
         record.produced_by = "operations/" + context.operation_id();
         context.ReportProgress("storing", 95.0);
         result.localisation = WithDatabase([&](storage::Database& db) {
@@ -553,6 +581,96 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
             record.translation_correction_mm, RadToDeg(record.rotation_correction_rad));
         return result;
       });
+}
+
+Cell::Attempt Cell::LocaliseFrom(OperationContext& context, const LocaliseRequest& request,
+                                 const std::string& id, const IndexedPart& reference,
+                                 const Eigen::Isometry3d& start,
+                                 const Eigen::Isometry3d& T_wrist_laser, double first_percent,
+                                 double last_percent) {
+  const std::vector<localisation::KeyArea>& areas = reference.key_areas;
+  Attempt attempt;
+  attempt.start = start;
+  Eigen::Isometry3d pose = start;
+  std::vector<localisation::ScanCloud> scans;
+  const double span = (last_percent - first_percent) / request.max_rounds;
+  for (int round = 0; round < request.max_rounds; ++round) {
+    LocalisationRound r;
+    r.start_T_base_part = pose;
+    CheckSweepsReachable(areas, pose, T_wrist_laser, "coarse_part_pose");
+    const double from = first_percent + span * round;
+    scans = ScanKeyAreas(context, areas, pose, T_wrist_laser, request.sweep_speed_mm_per_s, from,
+                         from + 0.8 * span, false, &r.scans);
+    context.ReportProgress(fmt::format("registering (round {})", round + 1), from + 0.8 * span);
+    const localisation::IcpSettings settings = localisation::LocalisationRoundSettings(round == 0);
+    r.registration = localisation::RegisterPointToPlane(Concatenated(scans), *reference.indexed,
+                                                        pose.inverse(), settings);
+    // A round before the last that came near but did not settle hands its pose on: the next
+    // round's rescans start from it.
+    const bool last_round = round + 1 == request.max_rounds;
+    if (!r.registration.converged &&
+        (last_round || !r.registration.T_reference_moving.matrix().allFinite() ||
+         r.registration.iterations == 0)) {
+      throw Error(ErrorCode::kFailedPrecondition, "LOCALISATION_FAILED",
+                  fmt::format("the key areas' scans do not register on referenceParts/{} (round "
+                              "{}): {}; nothing was stored",
+                              reference.stored.id, round + 1, r.registration.failure_message));
+    }
+    const Eigen::Isometry3d found = r.registration.T_reference_moving.inverse();
+    for (const localisation::KeyArea& a : areas) {
+      const Eigen::Vector3d centre = a.T_part_laser * Eigen::Vector3d(0.0, 0.0, a.standoff_mm);
+      r.correction_mm = std::max(r.correction_mm, (found * centre - pose * centre).norm());
+    }
+    spdlog::info(
+        "localisations/{} round {}: {} iterations, {:.4f} mm RMS, {:.3f} paired, moved the key "
+        "areas by up to {:.3f} mm",
+        id, round + 1, r.registration.iterations, r.registration.rms_mm,
+        r.registration.inlier_fraction, r.correction_mm);
+    pose = found;
+    attempt.rounds.push_back(r);
+    if (r.registration.converged && r.correction_mm <= request.rescan_threshold_mm) break;
+  }
+  const LocalisationRound& last = attempt.rounds.back();
+  const localisation::IcpResult& icp = last.registration;
+  attempt.T_base_part = pose;
+  attempt.area_fits = localisation::EvaluateFit(scans, *reference.indexed, icp.T_reference_moving);
+
+  // The quality gate, every figure against its limit.
+  const LocalisationGate& limits = request.gate;
+  std::vector<std::string> failed;
+  if (icp.rms_mm > limits.max_rms_mm) {
+    failed.push_back(
+        fmt::format("residual RMS {:.4f} mm above {:.4f} mm", icp.rms_mm, limits.max_rms_mm));
+  }
+  if (icp.inlier_fraction < limits.min_inlier_fraction) {
+    failed.push_back(fmt::format("inlier fraction {:.3f} below {:.3f}", icp.inlier_fraction,
+                                 limits.min_inlier_fraction));
+  }
+  for (const KeyAreaScan& scan : last.scans) {
+    if (scan.points < kMinAreaPoints) {
+      failed.push_back(fmt::format("key area \"{}\" saw {} points of the part (at least {})",
+                                   scan.key_area, scan.points, kMinAreaPoints));
+    }
+  }
+  for (const localisation::AreaFit& f : attempt.area_fits) {
+    if (f.inlier_fraction < limits.min_area_inlier_fraction) {
+      failed.push_back(fmt::format("key area \"{}\" fits with {:.3f} of its points, below {:.3f}",
+                                   f.key_area, f.inlier_fraction,
+                                   limits.min_area_inlier_fraction));
+    }
+  }
+  const double condition = Condition(icp);
+  if (icp.degenerate || condition < limits.min_condition) {
+    failed.push_back(fmt::format("conditioning {:.2e} below {:.2e}{}", condition,
+                                 limits.min_condition,
+                                 icp.degenerate ? " (a degree of freedom is free)" : ""));
+  }
+  if (!failed.empty()) {
+    throw Error(ErrorCode::kFailedPrecondition, "LOCALISATION_POOR_MATCH",
+                fmt::format("the part does not match referenceParts/{}: {}; nothing was stored",
+                            reference.stored.id, fmt::join(failed, "; ")));
+  }
+  return attempt;
 }
 
 std::vector<Pose> Cell::TransferPath(const std::string& path_id,

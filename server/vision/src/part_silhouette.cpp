@@ -5,9 +5,11 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 
 #include <fmt/format.h>
+#include <json/json.h>
 #include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
 
@@ -18,6 +20,7 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kGridMm = 0.25;  // raster of the seen outline's distance transform
 constexpr int kScoredPoints = 400;
+constexpr int kSilhouetteJsonVersion = 1;
 
 Eigen::Matrix2d Rot(double a) {
   Eigen::Matrix2d R;
@@ -205,6 +208,78 @@ PartSilhouette LearnSilhouette(const cv::Mat& image, const cv::Mat& background,
   const Eigen::Matrix2d R = Rot(yaw_rad);
   for (const Eigen::Vector2d& p : outline) s.outline_part_mm.push_back(R.transpose() * (p - xy_mm));
   PolygonCentroid(s.outline_part_mm, &s.area_mm2, &s.centroid_part_mm);
+  const SilhouetteLocateResult self = LocateSilhouette(image, background, camera, s, settings);
+  if (self.ok() && self.symmetric) {
+    s.symmetric = true;
+    s.symmetric_yaw_rad = Wrap(self.symmetric_yaw_rad - self.yaw_rad);
+  }
+  return s;
+}
+
+std::string SilhouetteToJson(const PartSilhouette& silhouette) {
+  Json::Value v(Json::objectValue);
+  v["version"] = kSilhouetteJsonVersion;
+  Json::Value outline(Json::arrayValue);
+  for (const Eigen::Vector2d& p : silhouette.outline_part_mm) {
+    Json::Value xy(Json::arrayValue);
+    xy.append(p.x());
+    xy.append(p.y());
+    outline.append(xy);
+  }
+  v["outline_part_mm"] = outline;
+  Json::Value centroid(Json::arrayValue);
+  centroid.append(silhouette.centroid_part_mm.x());
+  centroid.append(silhouette.centroid_part_mm.y());
+  v["centroid_part_mm"] = centroid;
+  v["area_mm2"] = silhouette.area_mm2;
+  v["plane_height_mm"] = silhouette.plane_height_mm;
+  v["symmetric"] = silhouette.symmetric;
+  v["symmetric_yaw_rad"] = silhouette.symmetric_yaw_rad;
+  Json::StreamWriterBuilder builder;
+  builder["indentation"] = "";
+  builder["precision"] = 17;
+  return Json::writeString(builder, v);
+}
+
+PartSilhouette SilhouetteFromJson(std::string_view json) {
+  Json::Value v;
+  std::string errors;
+  const Json::CharReaderBuilder builder;
+  const std::unique_ptr<Json::CharReader> reader(builder.newCharReader());
+  if (!reader->parse(json.data(), json.data() + json.size(), &v, &errors) || !v.isObject()) {
+    throw std::invalid_argument("the silhouette is not a JSON object: " + errors);
+  }
+  if (!v["version"].isInt() || v["version"].asInt() != kSilhouetteJsonVersion) {
+    throw std::invalid_argument(
+        fmt::format("silhouette JSON: \"version\" must be {}", kSilhouetteJsonVersion));
+  }
+  const auto number = [&](const Json::Value& n, const char* what) {
+    if (!n.isNumeric() || !std::isfinite(n.asDouble())) {
+      throw std::invalid_argument(fmt::format("silhouette JSON: {} must be a finite number", what));
+    }
+    return n.asDouble();
+  };
+  const auto point = [&](const Json::Value& p, const char* what) {
+    if (!p.isArray() || p.size() != 2) {
+      throw std::invalid_argument(fmt::format("silhouette JSON: {} must be [x, y]", what));
+    }
+    return Eigen::Vector2d(number(p[0], what), number(p[1], what));
+  };
+  PartSilhouette s;
+  const Json::Value& outline = v["outline_part_mm"];
+  if (!outline.isArray() || outline.size() < 16) {
+    throw std::invalid_argument(
+        "silhouette JSON: \"outline_part_mm\" must be an array of at least 16 points");
+  }
+  for (const Json::Value& p : outline) s.outline_part_mm.push_back(point(p, "outline_part_mm"));
+  s.centroid_part_mm = point(v["centroid_part_mm"], "centroid_part_mm");
+  s.area_mm2 = number(v["area_mm2"], "area_mm2");
+  s.plane_height_mm = number(v["plane_height_mm"], "plane_height_mm");
+  if (!v["symmetric"].isBool()) {
+    throw std::invalid_argument("silhouette JSON: \"symmetric\" must be true or false");
+  }
+  s.symmetric = v["symmetric"].asBool();
+  s.symmetric_yaw_rad = number(v["symmetric_yaw_rad"], "symmetric_yaw_rad");
   return s;
 }
 

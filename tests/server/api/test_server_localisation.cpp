@@ -14,7 +14,11 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
+#include <optional>
 #include <random>
+
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 
@@ -33,7 +37,11 @@ double AngleDeg(const Eigen::Matrix3d& R) { return RadToDeg(Eigen::AngleAxisd(R)
 
 class LocalisationTest : public MockCellApiTest {
  protected:
-  LocalisationTest() : MockCellApiTest(41, 10.0) {}
+  LocalisationTest() : MockCellApiTest(41, 10.0) {
+    // The procedures are long and the machine may be busy: a heartbeat late by the default
+    // 200 ms must not end them (test_deadman tests the deadman itself).
+    options_.lease.timeout = std::chrono::seconds(5);
+  }
 
   void SetUp() override {
     MockCellApiTest::SetUp();
@@ -139,12 +147,13 @@ class LocalisationTest : public MockCellApiTest {
     std::printf("\n");
   }
 
-  // Starts LocalisePart from `coarse`; the operation when done.
-  v1::Operation Localise(const Eigen::Isometry3d& coarse, const std::string& id = "") {
+  // Starts LocalisePart from `coarse` (none: the overhead camera's); the operation when done.
+  v1::Operation Localise(const std::optional<Eigen::Isometry3d>& coarse,
+                         const std::string& id = "") {
     v1::LocalisePartRequest request;
     request.set_localisation_id(id);
     request.set_reference_part("referenceParts/block");
-    *request.mutable_coarse_part_pose() = ToWire(coarse);
+    if (coarse) *request.mutable_coarse_part_pose() = ToWire(*coarse);
     grpc::ClientContext context;
     Lease(context);
     v1::LocalisePartResponse response;
@@ -301,6 +310,179 @@ TEST_F(LocalisationDefaultErrorsTest, EveryPlacementConvergesAndTaughtPointsLand
       "(%d looks)\n",
       kPlacements, std::sqrt(sum2 / looks), worst_mm, looks);
   EXPECT_LT(worst_mm, 0.05);
+}
+
+// Without the overhead camera (no overhead calibration, no table background) the coarse pose
+// must be given; a reference part teaches without a silhouette.
+TEST_F(LocalisationErrorsOffTest, WithoutTheOverheadCameraTheCoarsePoseIsRequired) {
+  TeachPartAndReference();
+  if (HasFatalFailure()) return;
+  EXPECT_FALSE(reference_.reference_part().has_silhouette());
+  const v1::Operation op = Localise(std::nullopt);
+  ASSERT_TRUE(op.has_error());
+  EXPECT_EQ(op.error().code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(op.error().message().find("has no silhouette"), std::string::npos)
+      << op.error().message();
+  EXPECT_NE(op.error().message().find("coarse_part_pose"), std::string::npos)
+      << op.error().message();
+}
+
+// A part that differs from the reference: the cell comes back (same database) with a shorter
+// block, whose end key area finds nothing, then with a block whose bend is sharper (another
+// part). Each fails the quality gate with its figures and stores nothing.
+TEST_F(LocalisationErrorsOffTest, APartThatDiffersFromTheReferenceFailsTheGate) {
+  database_path_ = (std::filesystem::temp_directory_path() /
+                    ("cellsrv-localisation-" + std::to_string(::getpid()) + ".sqlite3"))
+                       .string();
+  std::filesystem::remove(database_path_);
+  RestartCell();
+  localisation_stub_ = v1::LocalisationService::NewStub(channel_);
+  teaching_stub_ = v1::TeachingService::NewStub(channel_);
+  TeachPartAndReference();
+  if (HasFatalFailure()) return;
+  // The same part where it was: it matches.
+  const v1::Operation same = Localise(T_base_reference_);
+  ASSERT_TRUE(same.has_response()) << same.error().message();
+
+  struct Variant {
+    const char* what;
+    std::function<void(sim::FilletedBlockSettings&)> change;
+  };
+  const Variant variants[] = {
+      {"a block 40 mm shorter (the end key area is missing)",
+       [](sim::FilletedBlockSettings& p) { p.length_mm -= 40.0; }},
+      {"a block with a 110 degree bend and a lower rise (another part)",
+       [](sim::FilletedBlockSettings& p) {
+         p.bend_angle_rad = DegToRad(110.0);
+         p.height_rise_mm = 3.0;
+       }},
+  };
+  const sim::FilletedBlockSettings taught = config_.scene.procedural;
+  for (const Variant& v : variants) {
+    SCOPED_TRACE(v.what);
+    config_.scene.procedural = taught;
+    v.change(config_.scene.procedural);
+    RestartCell();
+    localisation_stub_ = v1::LocalisationService::NewStub(channel_);
+    const v1::Operation op = Localise(T_base_reference_);
+    ASSERT_TRUE(op.has_error()) << "a different part matched";
+    EXPECT_EQ(op.error().code(), grpc::StatusCode::FAILED_PRECONDITION);
+    const std::string& message = op.error().message();
+    EXPECT_NE(message.find("nothing was stored"), std::string::npos) << message;
+    std::printf("[figure] %s: %s\n", v.what, message.c_str());
+    const auto stored = cell_->WithDatabase([](storage::Database& db) {
+      return storage::LocalisationRepository(db).List({}, "block");
+    });
+    EXPECT_EQ(stored.items.size(), 1u);  // the one of the same part only
+  }
+  TearDown();
+  std::filesystem::remove(database_path_);
+}
+
+// The 2D coarse pose from the overhead camera (calibrated through the tool tip, a background of
+// the empty table), then the fine localisation from it, at seeded random placements with the
+// default errors.
+class LocalisationOverheadTest : public LocalisationTest {
+ protected:
+  void CalibrateOverhead() {
+    const auto tool = cell_->StartCalibrateTool({}, Command());
+    const auto tool_done = cell_->operations().WaitDone(
+        tool.id, std::chrono::steady_clock::now() + std::chrono::minutes(20));
+    ASSERT_FALSE(tool_done.error.has_value()) << tool_done.error->message;
+    const auto overhead = cell_->StartCalibrateOverheadCamera({}, Command());
+    const auto overhead_done = cell_->operations().WaitDone(
+        overhead.id, std::chrono::steady_clock::now() + std::chrono::minutes(20));
+    ASSERT_FALSE(overhead_done.error.has_value()) << overhead_done.error->message;
+  }
+
+  // The table emptied (the part put far out of view), its background taken through the API,
+  // and the part put back where it was.
+  void CaptureBackground() {
+    const Eigen::Isometry3d T_world_part = mock_->Truth().T_world_part();
+    Eigen::Isometry3d away = T_world_part;
+    away.translation().y() += 5000.0;
+    PlaceAt(away);
+    grpc::ClientContext context;
+    Lease(context);
+    v1::CaptureTableBackgroundRequest request;
+    request.set_table_background_id("empty");
+    v1::CaptureTableBackgroundResponse response;
+    const grpc::Status status =
+        localisation_stub_->CaptureTableBackground(&context, request, &response);
+    ASSERT_TRUE(status.ok()) << status.error_message();
+    const v1::Operation op = WaitDone(response.operation().name());
+    ASSERT_TRUE(op.has_response()) << op.error().message();
+    v1::CaptureTableBackgroundResult result;
+    ASSERT_TRUE(op.response().UnpackTo(&result));
+    EXPECT_EQ(result.table_background().name(), "tableBackgrounds/empty");
+    EXPECT_GT(result.table_background().width_px(), 0);
+    PlaceAt(T_world_part);
+  }
+
+  void PlaceAt(const Eigen::Isometry3d& T_world_part) {
+    grpc::ClientContext context;
+    v1::PlacePartRequest request;
+    *request.mutable_world_part_pose() = ToWire(T_world_part);
+    v1::PlacePartResponse response;
+    ASSERT_TRUE(sim_stub_->PlacePart(&context, request, &response).ok());
+  }
+};
+
+TEST_F(LocalisationOverheadTest, FiftyPlacementsFromTheOverheadCamera) {
+  CalibrateOverhead();
+  if (HasFatalFailure()) return;
+  CaptureBackground();
+  if (HasFatalFailure()) return;
+  TeachPartAndReference();
+  if (HasFatalFailure()) return;
+  ASSERT_TRUE(reference_.reference_part().has_silhouette());
+  EXPECT_GT(reference_.reference_part().silhouette_area_mm2(), 1000.0);
+  EXPECT_FALSE(reference_.reference_part().silhouette_symmetric());
+
+  double worst_xy_mm = 0.0;
+  double worst_yaw_deg = 0.0;
+  double worst_fine_mm = 0.0;
+  double min_score = 1.0;
+  for (int n = 0; n < kPlacements; ++n) {
+    const Eigen::Isometry3d truth = Place(3000 + static_cast<std::uint64_t>(n));
+    const v1::Operation op = Localise(std::nullopt);
+    ASSERT_TRUE(op.has_response()) << "placement " << n << ": " << op.error().message();
+    v1::LocalisePartResult result;
+    ASSERT_TRUE(op.response().UnpackTo(&result));
+    const v1::Localisation& l = result.localisation();
+    EXPECT_EQ(l.coarse_source(), v1::COARSE_SOURCE_OVERHEAD_CAMERA);
+    EXPECT_EQ(l.calibrations_size(), 2);
+    const Eigen::Isometry3d coarse = FromWire(l.coarse_part_pose());
+    // X, Y and the rotation about Z of the reference frame's place.
+    const double xy = (coarse.translation().head<2>() - truth.translation().head<2>()).norm();
+    const Eigen::Vector3d cx = coarse.linear().col(0);
+    const Eigen::Vector3d tx = truth.linear().col(0);
+    const double yaw = RadToDeg(std::abs(
+        std::remainder(std::atan2(cx.y(), cx.x()) - std::atan2(tx.y(), tx.x()), 2.0 * M_PI)));
+    worst_xy_mm = std::max(worst_xy_mm, xy);
+    worst_yaw_deg = std::max(worst_yaw_deg, yaw);
+    min_score = std::min(min_score, l.coarse_score());
+    const Eigen::Isometry3d found = FromWire(l.part_pose());
+    worst_fine_mm = std::max(worst_fine_mm, (found.translation() - truth.translation()).norm());
+  }
+  std::printf(
+      "[figure] overhead camera, %d placements: coarse X/Y worst %.3f mm, yaw worst %.3f deg, "
+      "lowest score %.3f; the fine pose from it within %.4f mm of the truth at the frame's "
+      "origin\n",
+      kPlacements, worst_xy_mm, worst_yaw_deg, min_score, worst_fine_mm);
+  EXPECT_LT(worst_xy_mm, 1.0);
+  EXPECT_LT(worst_yaw_deg, 1.0);
+
+  // No part in view: refused with the reason, nothing stored.
+  Eigen::Isometry3d away = mock_->Truth().T_world_part();
+  away.translation().y() += 5000.0;
+  PlaceAt(away);
+  const v1::Operation none = Localise(std::nullopt);
+  ASSERT_TRUE(none.has_error());
+  EXPECT_EQ(none.error().code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(none.error().message().find("nothing was stored"), std::string::npos)
+      << none.error().message();
+  std::printf("[figure] no part in view: %s\n", none.error().message().c_str());
 }
 
 }  // namespace

@@ -143,5 +143,40 @@ TEST(PartSilhouette, ASymmetricPartIsFlaggedWithItsOtherOrientation) {
   EXPECT_NEAR(AngleDeg(r.yaw_rad - r.symmetric_yaw_rad), 180.0, 2.0);
 }
 
+TEST(PartSilhouette, LearningFlagsSymmetryAndTheJsonRoundTripsExactly) {
+  const OverheadCameraModel camera = Camera();
+  const cv::Mat background = Background(1);
+  const PartSilhouette l_shape = Learned(camera, background, LShape());
+  EXPECT_FALSE(l_shape.symmetric);
+  const PartSilhouette rectangle = Learned(camera, background, Rectangle());
+  EXPECT_TRUE(rectangle.symmetric);
+  EXPECT_NEAR(AngleDeg(rectangle.symmetric_yaw_rad), 180.0, 2.0);
+
+  const PartSilhouette back = SilhouetteFromJson(SilhouetteToJson(rectangle));
+  ASSERT_EQ(back.outline_part_mm.size(), rectangle.outline_part_mm.size());
+  for (std::size_t i = 0; i < back.outline_part_mm.size(); ++i) {
+    EXPECT_EQ(back.outline_part_mm[i], rectangle.outline_part_mm[i]) << i;
+  }
+  EXPECT_EQ(back.centroid_part_mm, rectangle.centroid_part_mm);
+  EXPECT_EQ(back.area_mm2, rectangle.area_mm2);
+  EXPECT_EQ(back.plane_height_mm, rectangle.plane_height_mm);
+  EXPECT_EQ(back.symmetric, rectangle.symmetric);
+  EXPECT_EQ(back.symmetric_yaw_rad, rectangle.symmetric_yaw_rad);
+
+  for (const char* bad : {"", "[]", R"({"version":2})",
+                          R"({"version":1,"outline_part_mm":[[0,0]]})"}) {
+    SCOPED_TRACE(bad);
+    EXPECT_THROW(SilhouetteFromJson(bad), std::invalid_argument);
+  }
+  std::string no_height = SilhouetteToJson(l_shape);
+  no_height.replace(no_height.find("\"plane_height_mm\""), 17, "\"plane_height_xx\"");
+  try {
+    SilhouetteFromJson(no_height);
+    ADD_FAILURE() << "no plane height accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("plane_height_mm"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace cellsrv::vision

@@ -134,7 +134,7 @@ class CalibrationRepository {
   /// Deletes a version nothing refers to, with its report.
   /// @throws NotFoundError if there is no such calibration.
   /// @throws FailedPreconditionError if it is active, or a reference part, path, localisation
-  ///   or run used it (they must stay traceable).
+  ///   run or table background used it (they must stay traceable).
   void Delete(const std::string& id);
 
  private:

@@ -38,6 +38,10 @@ struct Localisation {
   Pose coarse_T_base_part;
   /// Where coarse_T_base_part came from: kCoarseSourceOverheadCamera or kCoarseSourceGiven.
   std::string coarse_source;
+  /// The overhead camera's match score, in [0, 1]; 0 for a given coarse pose.
+  double coarse_score = 0.0;
+  /// True if the silhouette was symmetric for the overhead camera.
+  bool coarse_symmetric = false;
   /// [mm] RMS distance of the registration's inlier pairs; finite, >= 0.
   double rms_mm = 0.0;
   /// Inlier pairs over all pairs; in [0, 1].
@@ -77,7 +81,7 @@ class LocalisationRepository {
   /// @throws InvalidArgumentError naming the field for a bad or repeated id
   ///   ("calibration_ids[i]" in the list), a bad reference_part_id, a non-finite or non-unit
   ///   T_base_part or coarse_T_base_part, a coarse_source other than the two, a non-finite
-  ///   figure, a negative rms_mm, condition, translation_correction_mm or
+  ///   figure, a coarse_score outside [0, 1], a negative rms_mm, condition, translation_correction_mm or
   ///   rotation_correction_rad, an inlier_fraction outside [0, 1], negative iterations or an
   ///   empty produced_by.
   /// @throws NotFoundError if the reference part or a calibration does not exist.

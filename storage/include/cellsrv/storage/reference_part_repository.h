@@ -3,7 +3,8 @@
 // Reference parts: the taught part that new parts are localised against.
 //
 // SQL: reference_parts holds the part frame as taught in the columns x_mm, y_mm, z_mm, qw, qx,
-// qy, qz (T_base_part); parts stored before schema version 4 read back with the identity.
+// qy, qz (T_base_part); parts stored before schema version 4 read back with the identity and no
+// silhouette.
 
 #include <cstdint>
 #include <span>
@@ -25,8 +26,11 @@ struct ReferencePart {
   std::string key_areas_json;
   /// The reference scans of the key areas, as the localisation code serialises them.
   Blob reference_scans;
-  /// The overhead camera's 2D template: a PNG file, or empty if none was taken yet.
+  /// The overhead camera's image of the reference part: a PNG file, or empty if none was taken.
   Blob template_png;
+  /// The 2D reference for the overhead camera (its silhouette) as a JSON document the
+  /// localisation code owns; empty if none was taken. Must be empty or valid JSON.
+  std::string silhouette_json;
   /// The sample part's frame in the robot base frame when the reference was taught (mm, unit
   /// quaternion). Reads back exactly, except that a -0.0 reads back as 0.0 (SQLite REAL
   /// columns).

@@ -15,11 +15,13 @@ cell::v1::KeyArea ToProto(const localisation::KeyArea& area);
 ReferencePartRequest FromProto(const cell::v1::CreateReferencePartRequest& request);
 LocaliseRequest FromProto(const cell::v1::LocalisePartRequest& request);
 
-cell::v1::ReferencePart ToProto(const storage::ReferencePart& part,
-                                const std::vector<localisation::KeyArea>& areas,
-                                bool with_scans);
+cell::v1::ReferencePart ToProto(const ReferencePartRecord& record, bool with_scans);
 cell::v1::Localisation ToProto(const storage::Localisation& localisation);
 cell::v1::CreateReferencePartResult ToProto(const ReferencePartResult& result);
 cell::v1::LocalisePartResult ToProto(const LocaliseResult& result);
+/// The image size is not stored with the background: it is the image's.
+cell::v1::TableBackground ToProto(const storage::TableBackground& background, int width_px,
+                                  int height_px);
+cell::v1::CaptureTableBackgroundResult ToProto(const TableBackgroundResult& result);
 
 }  // namespace cellsrv::api

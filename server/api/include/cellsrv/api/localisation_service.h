@@ -2,7 +2,7 @@
 
 // cell.v1.LocalisationService: reference parts (create by scanning, an operation that moves the
 // robot; get, list, delete), LocalisePart (an operation), the localisation records (get, list)
-// and paths moved onto a localised part.
+// paths moved onto a localised part, and the overhead camera's table background (an operation).
 
 #include "cell/v1/localisation_service.grpc.pb.h"
 #include "cellsrv/api/service_context.h"
@@ -39,6 +39,9 @@ class LocalisationServiceImpl final : public cell::v1::LocalisationService::Serv
   grpc::Status TransferPath(grpc::ServerContext* context,
                             const cell::v1::TransferPathRequest* request,
                             cell::v1::TransferPathResponse* response) override;
+  grpc::Status CaptureTableBackground(grpc::ServerContext* context,
+                                      const cell::v1::CaptureTableBackgroundRequest* request,
+                                      cell::v1::CaptureTableBackgroundResponse* response) override;
 
  private:
   ServiceContext ctx_;

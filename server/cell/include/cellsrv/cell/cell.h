@@ -318,6 +318,9 @@ class Cell {
                                              const CommandContext& command);
   /// A stored reference part with its key areas (kNotFound; kInternal REFERENCE_PART_CORRUPT).
   ReferencePartRecord GetReferencePart(const std::string& id);
+  /// A stored reference part's key areas and silhouette parsed (kInternal
+  /// REFERENCE_PART_CORRUPT).
+  static ReferencePartRecord ParseReferencePart(storage::ReferencePart stored);
   /// Deletes it (kNotFound; kFailedPrecondition while paths or localisations refer to it).
   void DeleteReferencePart(const std::string& id);
   /// Validates and starts the localisation of a new part against a reference part (holds the
@@ -328,6 +331,13 @@ class Cell {
   /// LOCALISATION_FAILED when the registration does not converge; nothing is stored then.
   OperationSnapshot StartLocalisePart(const LocaliseRequest& request,
                                       const CommandContext& command);
+  /// Takes the overhead camera's image of the empty table with the tool parked out of view
+  /// (holds the robot and the overhead camera; needs an active overhead calibration, else
+  /// kFailedPrecondition NO_OVERHEAD_CALIBRATION) and stores it; the newest background taken
+  /// with the active overhead calibration is the one the 2D coarse pose uses. Result
+  /// TableBackgroundResult.
+  OperationSnapshot StartCaptureTableBackground(const std::string& background_id,
+                                                const CommandContext& command);
   /// A path taught on a reference part moved onto a part localised against it
   /// (localisation::TransferPath): its poses in base, unit quaternions. kNotFound for either;
   /// kFailedPrecondition PATH_NOT_ON_REFERENCE_PART when the path was not taught on the
@@ -413,8 +423,38 @@ class Cell {
   struct IndexedPart {
     storage::ReferencePart stored;
     std::vector<localisation::KeyArea> key_areas;
+    std::optional<vision::PartSilhouette> silhouette;
     std::unique_ptr<localisation::IndexedReference> indexed;
   };
+  // What the 2D coarse pose needs: the active overhead calibration's model and the newest table
+  // background taken with it.
+  struct OverheadView {
+    storage::Calibration calibration;
+    vision::OverheadCameraModel model;
+    std::string background_id;
+    cv::Mat background;
+  };
+  // The overhead view, or nullopt with `why` saying what is missing.
+  std::optional<OverheadView> LoadOverheadView(std::string* why);
+  // Parks the tool out of the overhead camera's view (setup.overhead_park_mm) and takes an image.
+  cv::Mat OverheadImage(OperationContext& context, const std::string& what, double percent);
+  // The overhead camera's coarse pose of the part against `reference`'s silhouette; throws
+  // kFailedPrecondition (NO_PART_IN_VIEW, SEVERAL_PARTS_IN_VIEW, PART_OUT_OF_VIEW,
+  // SILHOUETTE_POOR_MATCH) with the reason.
+  CoarseLocation LocateWithOverhead(OperationContext& context, const OverheadView& view,
+                                    const IndexedPart& reference);
+  // One fine localisation from `start`: rounds of sweeps and registration, then the quality
+  // gate (kFailedPrecondition LOCALISATION_FAILED or LOCALISATION_POOR_MATCH with the figures).
+  struct Attempt {
+    Eigen::Isometry3d start = Eigen::Isometry3d::Identity();
+    Eigen::Isometry3d T_base_part = Eigen::Isometry3d::Identity();
+    std::vector<LocalisationRound> rounds;
+    std::vector<localisation::AreaFit> area_fits;
+  };
+  Attempt LocaliseFrom(OperationContext& context, const LocaliseRequest& request,
+                       const std::string& id, const IndexedPart& reference,
+                       const Eigen::Isometry3d& start, const Eigen::Isometry3d& T_wrist_laser,
+                       double first_percent, double last_percent);
   // The reference part's id checked (kAlreadyExists REFERENCE_PART_EXISTS) or generated.
   std::string NewReferencePartId(const std::string& requested);
   // The reference part indexed, from the cache or loaded and built.

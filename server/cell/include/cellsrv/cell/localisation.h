@@ -1,9 +1,10 @@
 #pragma once
 
 // Part localisation's requests and results in the core's units (mm, rad), docs/localisation.md:
-// reference parts (the sample part's frame, its key areas and their laser scans, kept in
-// storage) and the localisation of a new part (its coarse pose, the rescans of the key areas
-// moved by it, the registration, the quality gate, the stored record). The algorithms are
+// reference parts (the sample part's frame, its key areas and their laser scans, and its
+// silhouette for the overhead camera, kept in storage), the table background the silhouettes
+// are told from, and the localisation of a new part (its coarse pose, the rescans of the key
+// areas moved by it, the registration, the quality gate, the stored record). The algorithms are
 // server/localisation's; the Cell plans, scans, stores and loads.
 
 #include <cstdint>
@@ -19,6 +20,8 @@
 #include "cellsrv/localisation/key_areas.h"
 #include "cellsrv/storage/localisation_repository.h"
 #include "cellsrv/storage/reference_part_repository.h"
+#include "cellsrv/storage/table_background_repository.h"
+#include "cellsrv/vision/part_silhouette.h"
 
 namespace cellsrv {
 
@@ -47,6 +50,8 @@ struct KeyAreaScan {
 
 struct ReferencePartResult {
   storage::ReferencePart reference_part;  ///< As stored (T_base_part included).
+  /// The 2D reference, when an overhead calibration and a table background were there.
+  std::optional<vision::PartSilhouette> silhouette;
   std::vector<localisation::KeyArea> key_areas;
   std::vector<KeyAreaScan> scans;
   std::vector<std::string> linked_path_ids;
@@ -61,6 +66,15 @@ struct ReferencePartResult {
 struct ReferencePartRecord {
   storage::ReferencePart stored;
   std::vector<localisation::KeyArea> key_areas;
+  std::optional<vision::PartSilhouette> silhouette;  ///< Parsed from stored.silhouette_json.
+};
+
+/// The overhead camera's image of the empty table, as stored.
+struct TableBackgroundResult {
+  storage::TableBackground background;
+  int width_px = 0;
+  int height_px = 0;
+  double cell_time_s = 0.0;
 };
 
 /// The quality gate of a localisation: a poor match ends the operation FAILED_PRECONDITION with
@@ -100,9 +114,23 @@ struct LocalisationRound {
   double correction_mm = 0.0;  ///< Largest move of a key area's centre from the start.
 };
 
+/// The overhead camera's coarse pose of the part.
+struct CoarseLocation {
+  Eigen::Isometry3d T_base_part = Eigen::Isometry3d::Identity();
+  double score = 0.0;       ///< 1 / (1 + mean outline distance [mm]).
+  bool symmetric = false;   ///< The other orientation is in `alternative`.
+  Eigen::Isometry3d alternative = Eigen::Isometry3d::Identity();
+  double mean_distance_mm = 0.0;
+};
+
 struct LocaliseResult {
   storage::Localisation localisation;  ///< As stored.
   Eigen::Isometry3d T_base_part = Eigen::Isometry3d::Identity();
+  /// From the overhead camera (unset for a given coarse pose).
+  std::optional<CoarseLocation> coarse;
+  /// Coarse orientations the fine localisation started from (2 for a symmetric silhouette whose
+  /// first orientation failed the gate).
+  int orientations_tried = 1;
   std::vector<LocalisationRound> rounds;
   std::vector<localisation::AreaFit> area_fits;  ///< Of the last round.
   double cell_time_s = 0.0;

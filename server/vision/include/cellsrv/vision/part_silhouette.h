@@ -6,6 +6,7 @@
 // turn about Z. Pure functions; millimetres and radians, base frame.
 
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <Eigen/Core>
@@ -37,7 +38,16 @@ struct PartSilhouette {
   Eigen::Vector2d centroid_part_mm = Eigen::Vector2d::Zero();
   double area_mm2 = 0.0;
   double plane_height_mm = 0.0;  ///< Base z of the plane the outline lies on (the part's top).
+  /// Another orientation matches it about as well (LearnSilhouette locates its own image): the
+  /// camera cannot tell the two apart.
+  bool symmetric = false;
+  double symmetric_yaw_rad = 0.0;  ///< That orientation, relative to the part frame's.
 };
+
+/// The reference silhouette as a JSON document ({"version": 1, ...}), every double kept bit for
+/// bit; and back. SilhouetteFromJson throws std::invalid_argument naming what is wrong.
+std::string SilhouetteToJson(const PartSilhouette& silhouette);
+PartSilhouette SilhouetteFromJson(std::string_view json);
 
 enum class SilhouetteFailure {
   kNone,
@@ -75,7 +85,8 @@ std::vector<Eigen::Vector2d> OutlineOnPlane(const std::vector<cv::Point>& outlin
                                             double plane_height_mm);
 
 /// Learns the reference silhouette from an image of the reference part at a known pose (x, y and
-/// yaw of its frame in base). Throws std::invalid_argument with the failure's message.
+/// yaw of its frame in base), and whether it is symmetric (its own image located against it).
+/// Throws std::invalid_argument with the failure's message.
 PartSilhouette LearnSilhouette(const cv::Mat& image, const cv::Mat& background,
                                const OverheadCameraModel& camera, double plane_height_mm,
                                const Eigen::Vector2d& xy_mm, double yaw_rad,
