@@ -110,6 +110,16 @@ grpc::Status LocalisationServiceImpl::ListLocalisations(
   });
 }
 
+grpc::Status LocalisationServiceImpl::DeleteLocalisation(
+    grpc::ServerContext*, const cell::v1::DeleteLocalisationRequest* request,
+    cell::v1::DeleteLocalisationResponse*) {
+  return Handle("LocalisationService.DeleteLocalisation", ctx_.gate, [&] {
+    const std::string id = ParseResourceName(request->name(), "localisations", "name");
+    ctx_.cell.WithDatabase(
+        [&](storage::Database& db) { storage::LocalisationRepository(db).Delete(id); });
+  });
+}
+
 grpc::Status LocalisationServiceImpl::TransferPath(grpc::ServerContext*,
                                                    const cell::v1::TransferPathRequest* request,
                                                    cell::v1::TransferPathResponse* response) {

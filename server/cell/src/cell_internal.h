@@ -17,6 +17,7 @@
 #include "cellsrv/drivers/robot.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/resources.h"
+#include "cellsrv/vision/part_silhouette.h"
 
 namespace cellsrv::internal {
 
@@ -26,6 +27,8 @@ constexpr auto kPollPeriod = std::chrono::milliseconds(4);
 
 /// A camera image as a PNG file (kInternal IMAGE_ENCODING_FAILED when it cannot be encoded).
 storage::Blob EncodePng(const cv::Mat& image);
+/// The overhead silhouette's settings on the cell (docs/localisation.md).
+vision::SilhouetteSettings CellSilhouetteSettings();
 
 inline void CheckNotJogging(const RobotState& state) {
   if (state.mode == RobotMode::kJogging) {

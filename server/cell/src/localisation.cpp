@@ -13,6 +13,7 @@
 
 #include "cell_internal.h"
 #include "cellsrv/cell/cell.h"
+#include "cellsrv/drivers/errors.h"
 #include "cellsrv/localisation/scan_cloud.h"
 #include "cellsrv/storage/database.h"
 #include "cellsrv/storage/errors.h"
@@ -147,23 +148,47 @@ std::shared_ptr<const Cell::IndexedPart> Cell::IndexedReferencePart(const std::s
   return references_.emplace(id, std::move(part)).first->second;
 }
 
-// Checks that every sweep of `areas` for a part at `T_base_part` is reachable, naming the first
-// that is not.
+namespace {
+
+// A sweep with the laser turned half a turn about its view: the same line over the same
+// surface from the same view (its points in the other order), with the wrist elsewhere. Where
+// the arm cannot make one (out of reach, or through a wrist singularity), it may make the other.
+localisation::SweepEnds Turned(const localisation::SweepEnds& ends) {
+  const Eigen::Isometry3d half(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitZ()));
+  return {ends.start * half, ends.end * half};
+}
+
+}  // namespace
+
+// The first unreachable end of the sweep `ends`' (laser poses) for the flange, or "" when both
+// are reachable.
+std::string Cell::UnreachableEnd(const localisation::SweepEnds& ends,
+                                 const Eigen::Isometry3d& T_wrist_laser) {
+  Robot& arm = hardware_->robot();
+  const Eigen::Isometry3d T_laser_tool = T_wrist_laser.inverse() * arm.tool().ToIsometry();
+  for (const Eigen::Isometry3d* T : {&ends.start, &ends.end}) {
+    const ReachabilityResult reach = arm.CheckReachable(Pose::FromIsometry(*T * T_laser_tool));
+    if (!reach.reachable) {
+      return fmt::format("{} end: {}", T == &ends.start ? "first" : "last", reach.message);
+    }
+  }
+  return {};
+}
+
+// Checks that every sweep of `areas` for a part at `T_base_part` is reachable (as planned or
+// with the laser turned), naming the first that is not.
 void Cell::CheckSweepsReachable(const std::vector<localisation::KeyArea>& areas,
                                 const Eigen::Isometry3d& T_base_part,
                                 const Eigen::Isometry3d& T_wrist_laser, const char* field) {
-  Robot& arm = hardware_->robot();
-  const Eigen::Isometry3d T_laser_tool = T_wrist_laser.inverse() * arm.tool().ToIsometry();
   for (const localisation::KeyArea& area : areas) {
     const localisation::SweepEnds ends = localisation::SweepFor(area, T_base_part);
-    for (const Eigen::Isometry3d* T : {&ends.start, &ends.end}) {
-      const ReachabilityResult reach = arm.CheckReachable(Pose::FromIsometry(*T * T_laser_tool));
-      if (!reach.reachable) {
-        throw Error(ErrorCode::kFailedPrecondition, "KEY_AREA_UNREACHABLE",
-                    fmt::format("the sweep of key area \"{}\" is out of reach ({} end): {}",
-                                area.name, T == &ends.start ? "first" : "last", reach.message),
-                    field);
-      }
+    const std::string why = UnreachableEnd(ends, T_wrist_laser);
+    if (!why.empty() && !UnreachableEnd(Turned(ends), T_wrist_laser).empty()) {
+      throw Error(ErrorCode::kFailedPrecondition, "KEY_AREA_UNREACHABLE",
+                  fmt::format("the sweep of key area \"{}\" is out of reach ({}), with the laser "
+                              "turned too",
+                              area.name, why),
+                  field);
     }
   }
 }
@@ -180,17 +205,33 @@ std::vector<localisation::ScanCloud> Cell::ScanKeyAreas(
         fmt::format("scanning key area \"{}\" ({} of {})", area.name, a + 1, areas.size()),
         first_percent + (last_percent - first_percent) * static_cast<double>(a) /
                             static_cast<double>(areas.size()));
-    const localisation::SweepEnds ends = localisation::SweepFor(area, T_base_part);
-    localisation::ScanCloud scan;
-    scan.key_area = area.name;
+    const localisation::SweepEnds planned = localisation::SweepFor(area, T_base_part);
     const double rate_hz = speed_mm_per_s / area.spacing_mm;
     const double floor_mm = options_.calibration.table_height_mm + kTableClearanceMm;
-    const SweepSequences sequences = SweepProfiles(
-        context, ends.start * T_wrist_laser.inverse(), ends.end * T_wrist_laser.inverse(),
-        speed_mm_per_s, rate_hz, "key area \"" + area.name + "\"", [&](const ScanSample& s) {
-          localisation::AppendProfileRow(area, s.pose->T_base_wrist.ToIsometry() * T_wrist_laser,
-                                         s.profile, floor_mm, scan);
-        });
+    localisation::ScanCloud scan;
+    const auto sweep = [&](const localisation::SweepEnds& ends) {
+      scan = localisation::ScanCloud();
+      scan.key_area = area.name;
+      return SweepProfiles(
+          context, ends.start * T_wrist_laser.inverse(), ends.end * T_wrist_laser.inverse(),
+          speed_mm_per_s, rate_hz, "key area \"" + area.name + "\"", [&](const ScanSample& s) {
+            localisation::AppendProfileRow(area,
+                                           s.pose->T_base_wrist.ToIsometry() * T_wrist_laser,
+                                           s.profile, floor_mm, scan);
+          });
+    };
+    // As planned, or with the laser turned when the arm cannot make the planned sweep (refused
+    // before it moves along it).
+    SweepSequences sequences;
+    const bool turn_first = !UnreachableEnd(planned, T_wrist_laser).empty();
+    try {
+      sequences = sweep(turn_first ? Turned(planned) : planned);
+    } catch (const DriverError& e) {
+      if (turn_first || e.reason() != DriverErrorReason::kSingular) throw;
+      spdlog::info("key area \"{}\": {}; sweeping it with the laser turned", area.name,
+                   e.what());
+      sequences = sweep(Turned(planned));
+    }
     KeyAreaScan f;
     f.key_area = area.name;
     f.profiles = static_cast<std::int64_t>(sequences.last - sequences.first + 1);
@@ -356,7 +397,8 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
           try {
             result.silhouette = vision::LearnSilhouette(
                 image, overhead->background, overhead->model, top_mm,
-                T_base_part.translation().head<2>(), std::atan2(x.y(), x.x()));
+                T_base_part.translation().head<2>(), std::atan2(x.y(), x.x()),
+                internal::CellSilhouetteSettings());
           } catch (const std::invalid_argument& e) {
             throw Error(ErrorCode::kFailedPrecondition, "SILHOUETTE_NOT_LEARNED",
                         fmt::format("the overhead camera cannot learn the part: {} (table "

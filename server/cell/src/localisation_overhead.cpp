@@ -17,6 +17,15 @@
 
 namespace cellsrv {
 
+// The silhouette's match limit on the cell: a part tilted up to 5 degrees moves its top's outline
+// against its foot by up to its height times sin 5 degrees (4 mm for the mock's 48 mm block),
+// which no 2D pose takes out; a wrong part is the fine localisation's quality gate's to refuse.
+vision::SilhouetteSettings internal::CellSilhouetteSettings() {
+  vision::SilhouetteSettings s;
+  s.max_mean_distance_mm = 5.0;
+  return s;
+}
+
 storage::Blob internal::EncodePng(const cv::Mat& image) {
   std::vector<std::uint8_t> png;
   if (image.empty() || !cv::imencode(".png", image, png)) {
@@ -87,7 +96,8 @@ CoarseLocation Cell::LocateWithOverhead(OperationContext& context, const Overhea
                                         const IndexedPart& reference) {
   const cv::Mat image = OverheadImage(context, "the part's image", 0.0);
   const vision::SilhouetteLocateResult seen =
-      vision::LocateSilhouette(image, view.background, view.model, *reference.silhouette);
+      vision::LocateSilhouette(image, view.background, view.model, *reference.silhouette,
+                               internal::CellSilhouetteSettings());
   if (!seen.ok()) {
     const char* reason = "SILHOUETTE_NOT_LOCATED";
     switch (seen.failure) {

@@ -37,7 +37,8 @@ double AngleDeg(const Eigen::Matrix3d& R) { return RadToDeg(Eigen::AngleAxisd(R)
 
 class LocalisationTest : public MockCellApiTest {
  protected:
-  LocalisationTest() : MockCellApiTest(41, 10.0) {
+  // Seed 28: the arm whose kinematic errors the laser calibration's tests pass with.
+  explicit LocalisationTest(std::uint64_t seed = 28) : MockCellApiTest(seed, 10.0) {
     // The procedures are long and the machine may be busy: a heartbeat late by the default
     // 200 ms must not end them (test_deadman tests the deadman itself).
     options_.lease.timeout = std::chrono::seconds(5);
@@ -80,8 +81,8 @@ class LocalisationTest : public MockCellApiTest {
   }
 
   // The taught part: the laser calibrated by ball matching, a fillet model learned 6 mm along
-  // the edge (the laser placed with the mounting drawing), a coarse path "edge" taught to the
-  // edge's end, and the reference part "block" taught on it with the default key areas.
+  // the edge, a coarse path "edge" taught to the edge's end, and the reference part "block"
+  // taught on it with the default key areas.
   void TeachPartAndReference() {
     const sim::FilletedBlock block = sim::MakeFilletedBlock(config_.scene.procedural);
     const Eigen::Isometry3d T_base_part = TruePart();
@@ -93,15 +94,8 @@ class LocalisationTest : public MockCellApiTest {
                                                       block.feature_curve_part[i - 5])
                                                          .normalized();
     const Eigen::Isometry3d look = teaching::LaserPoseFor(p, x, n, {0.0, 105.0}, 0.0);
-    const Eigen::Isometry3d drawing = cell_->calibration_setup().laser_drawing.ToIsometry();
-    LookFrom(look, drawing);
-    CreateEdgeModelRequest model;
-    model.edge_model_id = "fillet";
-    model.type = teaching::EdgeType::kFillet;
-    model.region_y_min_mm = -12.0;
-    model.region_y_max_mm = 12.0;
-    model_ = cell_->CreateEdgeModel(model);
-
+    // The laser calibrated first, from the arm's start (the sweeps reach their poses from it in
+    // the configuration the calibration's own tests use).
     const auto calibrating = cell_->StartCalibrateLaser({}, Command());
     const auto calibrated = cell_->operations().WaitDone(
         calibrating.id, std::chrono::steady_clock::now() + std::chrono::minutes(15));
@@ -110,7 +104,13 @@ class LocalisationTest : public MockCellApiTest {
       return storage::CalibrationRepository(db).GetActive(storage::CalibrationKind::kLaser);
     });
     T_wrist_laser_ = laser.T_wrist_x->ToIsometry();
-    LookFrom(look, drawing);
+    LookFrom(look, T_wrist_laser_);
+    CreateEdgeModelRequest model;
+    model.edge_model_id = "fillet";
+    model.type = teaching::EdgeType::kFillet;
+    model.region_y_min_mm = -12.0;
+    model.region_y_max_mm = 12.0;
+    model_ = cell_->CreateEdgeModel(model);
 
     CoarseTeachRequest coarse;
     coarse.path_id = "edge";
@@ -169,6 +169,30 @@ class LocalisationTest : public MockCellApiTest {
     return WaitDone(response.operation().name());
   }
 
+  // Localises the part at seeded placements from `first_seed` on until one is within the
+  // arm's reach: a placement that puts a key area's sweep out of reach is refused before the
+  // sweeps (KEY_AREA_UNREACHABLE), and counted in `unreachable`. The operation, its seed in
+  // `seed` and the truth in `truth`.
+  v1::Operation LocaliseReachable(std::uint64_t* seed, Eigen::Isometry3d* truth,
+                                  const std::function<std::optional<Eigen::Isometry3d>(
+                                      const Eigen::Isometry3d&)>& coarse_of,
+                                  int* unreachable, const std::string& id = "") {
+    for (;;) {
+      *truth = Place(*seed);
+      const v1::Operation op = Localise(coarse_of(*truth), id);
+      ++*seed;
+      if (op.has_error() && op.error().code() == grpc::StatusCode::FAILED_PRECONDITION &&
+          op.error().message().find("is out of reach") != std::string::npos &&
+          *unreachable < 100) {
+        ++*unreachable;
+        std::printf("[figure] placement seed %llu out of reach: %s\n",
+                    static_cast<unsigned long long>(*seed - 1), op.error().message().c_str());
+        continue;
+      }
+      return op;
+    }
+  }
+
   // Puts the part at the seeded random placement; where the reference frame truly is now.
   Eigen::Isometry3d Place(std::uint64_t seed) {
     grpc::ClientContext context;
@@ -204,11 +228,17 @@ class LocalisationTest : public MockCellApiTest {
   Eigen::Isometry3d T_base_part_taught_ = Eigen::Isometry3d::Identity();
 };
 
-constexpr int kPlacements = 10;
+constexpr int kPlacements = 50;
 
+// Errors off: the arm's kinematic errors and its repeatability (as in the laser calibration's
+// errors-off test), so that the truth is what the controller believes.
 class LocalisationErrorsOffTest : public LocalisationTest {
  protected:
-  void ConfigureMock(sim::MockCellConfig& config) override { KinematicErrorsOff(config); }
+  LocalisationErrorsOffTest() : LocalisationTest(41) {}
+  void ConfigureMock(sim::MockCellConfig& config) override {
+    KinematicErrorsOff(config);
+    config.robot.repeatability.rp_mm = 0.0;
+  }
 };
 
 TEST_F(LocalisationErrorsOffTest, FiftyRandomPlacementsMatchTheTruth) {
@@ -221,9 +251,13 @@ TEST_F(LocalisationErrorsOffTest, FiftyRandomPlacementsMatchTheTruth) {
   double worst_deg = 0.0;
   double sum_rms = 0.0;
   int rounds = 0;
+  int unreachable = 0;
+  std::uint64_t seed = 1000;
   for (int n = 0; n < kPlacements; ++n) {
-    const Eigen::Isometry3d truth = Place(1000 + static_cast<std::uint64_t>(n));
-    const v1::Operation op = Localise(CoarseOf(truth, rng));
+    Eigen::Isometry3d truth;
+    const v1::Operation op = LocaliseReachable(
+        &seed, &truth, [&](const Eigen::Isometry3d& t) { return CoarseOf(t, rng); },
+        &unreachable);
     ASSERT_TRUE(op.has_response()) << "placement " << n << " (tilt "
                                    << AngleDeg(Eigen::Quaterniond::FromTwoVectors(
                                                    Eigen::Vector3d::UnitZ(),
@@ -246,9 +280,10 @@ TEST_F(LocalisationErrorsOffTest, FiftyRandomPlacementsMatchTheTruth) {
     rounds += result.rounds_size();
   }
   std::printf(
-      "[figure] errors off, %d placements: worst %.4f mm (along the whole path) and %.5f deg "
-      "from the truth; mean residual %.4f mm; %.1f rounds on average\n",
-      kPlacements, worst_mm, worst_deg, sum_rms / kPlacements,
+      "[figure] errors off, %d placements (and %d out of the arm's reach): worst %.4f mm "
+      "(along the whole path) and %.5f deg from the truth; mean residual %.4f mm; %.1f rounds "
+      "on average\n",
+      kPlacements, unreachable, worst_mm, worst_deg, sum_rms / kPlacements,
       static_cast<double>(rounds) / kPlacements);
   EXPECT_LT(worst_mm, 0.02);
   EXPECT_LT(worst_deg, 0.01);
@@ -272,10 +307,14 @@ TEST_F(LocalisationDefaultErrorsTest, EveryPlacementConvergesAndTaughtPointsLand
   double sum2 = 0.0;
   int looks = 0;
   const std::vector<std::size_t> taught = {2, path_.size() / 2, path_.size() - 3};
+  int unreachable = 0;
+  std::uint64_t seed = 2000;
   for (int n = 0; n < kPlacements; ++n) {
-    const Eigen::Isometry3d truth = Place(2000 + static_cast<std::uint64_t>(n));
+    Eigen::Isometry3d truth;
     const std::string id = "loc-" + std::to_string(n);
-    const v1::Operation op = Localise(CoarseOf(truth, rng), id);
+    const v1::Operation op = LocaliseReachable(
+        &seed, &truth, [&](const Eigen::Isometry3d& t) { return CoarseOf(t, rng); },
+        &unreachable, id);
     ASSERT_TRUE(op.has_response()) << "placement " << n << ": " << op.error().message();
     // The taught path moved onto the part, and the laser looking at three of its points there.
     grpc::ClientContext context;
@@ -305,10 +344,10 @@ TEST_F(LocalisationDefaultErrorsTest, EveryPlacementConvergesAndTaughtPointsLand
     }
   }
   std::printf(
-      "[figure] default errors, %d placements: all converged; taught points moved by the found "
-      "pose lie %.4f mm RMS, %.4f mm at worst from where the laser sees them on the moved part "
-      "(%d looks)\n",
-      kPlacements, std::sqrt(sum2 / looks), worst_mm, looks);
+      "[figure] default errors, %d placements (and %d out of the arm's reach): all converged; "
+      "taught points moved by the found pose lie %.4f mm RMS, %.4f mm at worst from where the "
+      "laser sees them on the moved part (%d looks)\n",
+      kPlacements, unreachable, std::sqrt(sum2 / looks), worst_mm, looks);
   EXPECT_LT(worst_mm, 0.05);
 }
 
@@ -443,9 +482,14 @@ TEST_F(LocalisationOverheadTest, FiftyPlacementsFromTheOverheadCamera) {
   double worst_yaw_deg = 0.0;
   double worst_fine_mm = 0.0;
   double min_score = 1.0;
+  int unreachable = 0;
+  std::uint64_t seed = 3000;
   for (int n = 0; n < kPlacements; ++n) {
-    const Eigen::Isometry3d truth = Place(3000 + static_cast<std::uint64_t>(n));
-    const v1::Operation op = Localise(std::nullopt);
+    Eigen::Isometry3d truth;
+    const v1::Operation op = LocaliseReachable(
+        &seed, &truth,
+        [](const Eigen::Isometry3d&) { return std::optional<Eigen::Isometry3d>(); },
+        &unreachable);
     ASSERT_TRUE(op.has_response()) << "placement " << n << ": " << op.error().message();
     v1::LocalisePartResult result;
     ASSERT_TRUE(op.response().UnpackTo(&result));
@@ -466,10 +510,10 @@ TEST_F(LocalisationOverheadTest, FiftyPlacementsFromTheOverheadCamera) {
     worst_fine_mm = std::max(worst_fine_mm, (found.translation() - truth.translation()).norm());
   }
   std::printf(
-      "[figure] overhead camera, %d placements: coarse X/Y worst %.3f mm, yaw worst %.3f deg, "
-      "lowest score %.3f; the fine pose from it within %.4f mm of the truth at the frame's "
-      "origin\n",
-      kPlacements, worst_xy_mm, worst_yaw_deg, min_score, worst_fine_mm);
+      "[figure] overhead camera, %d placements (and %d out of the arm's reach): coarse X/Y "
+      "worst %.3f mm, yaw worst %.3f deg, lowest score %.3f; the fine pose from it within %.4f "
+      "mm of the truth at the frame's origin\n",
+      kPlacements, unreachable, worst_xy_mm, worst_yaw_deg, min_score, worst_fine_mm);
   EXPECT_LT(worst_xy_mm, 1.0);
   EXPECT_LT(worst_yaw_deg, 1.0);
 

@@ -36,6 +36,9 @@ class LocalisationServiceImpl final : public cell::v1::LocalisationService::Serv
   grpc::Status ListLocalisations(grpc::ServerContext* context,
                                  const cell::v1::ListLocalisationsRequest* request,
                                  cell::v1::ListLocalisationsResponse* response) override;
+  grpc::Status DeleteLocalisation(grpc::ServerContext* context,
+                                  const cell::v1::DeleteLocalisationRequest* request,
+                                  cell::v1::DeleteLocalisationResponse* response) override;
   grpc::Status TransferPath(grpc::ServerContext* context,
                             const cell::v1::TransferPathRequest* request,
                             cell::v1::TransferPathResponse* response) override;

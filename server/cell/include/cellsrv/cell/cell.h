@@ -459,8 +459,11 @@ class Cell {
   std::string NewReferencePartId(const std::string& requested);
   // The reference part indexed, from the cache or loaded and built.
   std::shared_ptr<const IndexedPart> IndexedReferencePart(const std::string& id);
+  // The first unreachable end of a key area's sweep (laser poses), or "" when both are.
+  std::string UnreachableEnd(const localisation::SweepEnds& ends,
+                             const Eigen::Isometry3d& T_wrist_laser);
   // kFailedPrecondition KEY_AREA_UNREACHABLE naming the first key area whose sweep for a part at
-  // `T_base_part` is out of reach.
+  // `T_base_part` is out of reach, as planned and with the laser turned half a turn.
   void CheckSweepsReachable(const std::vector<localisation::KeyArea>& areas,
                             const Eigen::Isometry3d& T_base_part,
                             const Eigen::Isometry3d& T_wrist_laser, const char* field);
