@@ -104,6 +104,7 @@ Client::Client(const Options& options)
       sim_(v1::SimService::NewStub(channel_)),
       calibration_(v1::CalibrationService::NewStub(channel_)),
       teaching_(v1::TeachingService::NewStub(channel_)),
+      localisation_(v1::LocalisationService::NewStub(channel_)),
       health_(grpc::health::v1::Health::NewStub(channel_)) {
   if (options_.client_name.empty()) options_.client_name = DefaultClientName();
 }

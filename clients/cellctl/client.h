@@ -4,7 +4,8 @@
 // (output.h). Commands that move the robot or change a device run holding the control lease
 // (WithLease) for their whole duration; reads never take it. Commands that wait for an
 // operation show its progress and cancel it on Ctrl-C. The calibration commands are in
-// calibrate.cpp, the teaching commands (edge models, locating, teaching, paths) in teach.cpp.
+// calibrate.cpp, the teaching commands (edge models, locating, teaching, paths) in teach.cpp,
+// the localisation commands (reference parts, localisations, path transfer) in part.cpp.
 
 #include <chrono>
 #include <cstdint>
@@ -19,6 +20,7 @@
 
 #include "cell/v1/calibration_service.grpc.pb.h"
 #include "cell/v1/cell_service.grpc.pb.h"
+#include "cell/v1/localisation_service.grpc.pb.h"
 #include "cell/v1/operations_service.grpc.pb.h"
 #include "cell/v1/robot_service.grpc.pb.h"
 #include "cell/v1/sensor_service.grpc.pb.h"
@@ -159,6 +161,25 @@ class Client {
   /// The path with its poses written to `out` (PathFormat, teach.h).
   int PathExport(const std::string& name, PathFormat format, const std::string& out);
 
+  // --- localisation (part.cpp)
+  /// The localisation operations, started and followed under the lease (`detach`ed if asked),
+  /// then their result's figures (or, with --json, the result message); a localisation that
+  /// fails the quality gate is the operation's error (exit status 1).
+  int PartTeachReference(const cell::v1::CreateReferencePartRequest& request, bool detach);
+  int PartLocalise(const cell::v1::LocalisePartRequest& request, bool detach);
+  int PartBackground(const cell::v1::CaptureTableBackgroundRequest& request, bool detach);
+  /// A reference part ("referenceParts/{id}" or the id), or a localisation
+  /// ("localisations/{id}").
+  int PartShow(const std::string& name);
+  /// Every page, oldest first: the reference parts, or (`localisations`) the localisations,
+  /// of `reference` only when it is not empty.
+  int PartList(bool localisations, const std::string& reference);
+  int PartDelete(const std::string& name);
+  /// The path moved onto the localised part: printed, or with `out` written there as
+  /// `path export --format csv` writes a path.
+  int PartTransfer(const std::string& path, const std::string& localisation,
+                   const std::string& out);
+
   // --- the mock cell
   int SimTruth();
   int SimFault(const cell::v1::InjectRobotFaultRequest& request);
@@ -207,6 +228,7 @@ class Client {
   std::unique_ptr<cell::v1::SimService::Stub> sim_;
   std::unique_ptr<cell::v1::CalibrationService::Stub> calibration_;
   std::unique_ptr<cell::v1::TeachingService::Stub> teaching_;
+  std::unique_ptr<cell::v1::LocalisationService::Stub> localisation_;
   std::unique_ptr<grpc::health::v1::Health::Stub> health_;
 };
 

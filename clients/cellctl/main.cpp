@@ -51,16 +51,26 @@
 //             session record NAME [--orientation feature|tool] [--rotation RX RY RZ] |
 //             session finish NAME [--path-id ID] [--name DISPLAY] |
 //             path get NAME | path list [--kind coarse|fine] | path delete NAME |
-//             path export NAME --format csv|json|ply --out FILE
+//             path export NAME --format csv|json|ply --out FILE |
+//             part teach-reference --path PATH [--path PATH]... [--id ID] [--name NAME]
+//                                  [--pose X,Y,Z,QW,QX,QY,QZ] [--sweep-speed-mm-per-s V]
+//                                  [--detach] |
+//             part localise REFERENCE [--id ID] [--coarse-pose X,Y,Z,QW,QX,QY,QZ]
+//                           [--max-rms-mm R] [--min-inlier-fraction F] [--max-rounds N]
+//                           [--detach] |
+//             part show NAME | part list [--localisations [--reference REF]] |
+//             part delete NAME | part transfer PATH --localisation LOC [--out FILE.csv] |
+//             part background [--id ID] [--detach]
 //
 // Commands that move the robot or change a device (robot move, jog, reset, tool; scanner start,
 // stop, trigger, scan; calibrate; calibration activate of a tool calibration; teach coarse and
-// fine; session locate and align) take the cell's control lease for as long as they run, named by
-// --client-name (default cellctl@<hostname>), or use the lease given with --lease-id (e.g. one that
-// `cellctl lease hold` keeps). robot stop never needs it.
+// fine; session locate and align; part teach-reference, localise and background) take the cell's
+// control lease for as long as they run, named by --client-name (default cellctl@<hostname>), or
+// use the lease given with --lease-id (e.g. one that `cellctl lease hold` keeps). robot stop never
+// needs it.
 //
 // Commands that wait for an operation (robot move, scanner scan, calibrate, teach coarse and
-// fine, session align) show its progress:
+// fine, session align, part teach-reference, localise and background) show its progress:
 // one line redrawn in place on a terminal, a line per stage and per 10 % otherwise. Ctrl-C asks
 // the server to cancel the operation and waits for it to end (a second Ctrl-C quits at once).
 // calibrate ends with the calibration's quality report (with --json: the result message);
@@ -71,6 +81,20 @@
 // to a PNG file); a feature not found is a result (exit 0), in session locate too (which takes a
 // profile of its own and, with --png, draws it). path export writes the path's poses (formats in
 // teach.h).
+//
+// Localisation: part teach-reference sweeps the key areas of a reference part (the defaults
+// along the first --path, which gives the part frame too unless --pose does; every path given is
+// linked to it) and prints the part, each area's scan and the conditioning; part localise sweeps
+// them again from --coarse-pose (T_base_part; without it the overhead camera gives it) and prints
+// the part pose found (mm, and roll, pitch, yaw in degrees), the residual, the inlier fraction,
+// the iterations, every round and each key area's fit; a match that fails the quality gate ends
+// the operation with its error (exit 1, reason LOCALISATION_POOR_MATCH, the figures in the
+// message) and nothing is stored. part background takes the overhead camera's image of the
+// empty table. Reference part NAMEs and REFERENCEs are "referenceParts/{id}" or the id (part
+// show also takes a "localisations/{id}"), LOCs "localisations/{id}" or the id; part delete
+// refuses a reference part a path or a localisation refers to. part transfer prints the path
+// moved onto the localised part or, with --out, writes its poses as path export --format csv
+// does.
 //
 // Exit status: 0 on success, 1 when the server answered with an error (printed to stderr as
 // "cellctl: CODE: message (reason R, field F)"), 2 on bad usage, 3 when the server cannot be
@@ -88,6 +112,7 @@
 #include "calibrate.h"
 #include "client.h"
 #include "output.h"
+#include "part.h"
 #include "teach.h"
 
 namespace {
@@ -572,6 +597,96 @@ static int Run(int argc, char** argv) {
       ->check(CLI::IsMember({"csv", "json", "ply"}));
   path_export->add_option("--out", export_out, "file to write")->required();
 
+  // Localisation. As for teaching, the server checks the values (INVALID_ARGUMENT naming the
+  // field); 0 and unset mean its defaults.
+  auto* part = cli.add_subcommand(
+      "part", "reference parts and localisations: teach, localise, show, list, delete, transfer");
+  part->require_subcommand(1);
+  std::string part_id, part_display_name, part_pose, coarse_pose, part_name, part_reference;
+  std::string transfer_path, transfer_localisation, transfer_out;
+  std::vector<std::string> part_paths;
+  double part_sweep_speed = 0.0, max_rms_mm = 0.0, min_inlier_fraction = 0.0;
+  int max_rounds = 0;
+  bool part_detach = false, list_localisations = false;
+  const auto part_detach_flag = [&](CLI::App* sub) {
+    sub->add_flag("--detach", part_detach,
+                  "start it detached from the lease (if the server allows it)");
+  };
+  auto* part_teach = part->add_subcommand(
+      "teach-reference",
+      "teach a reference part on the sample part: sweep its key areas with the laser (holds the "
+      "lease; waits)");
+  part_teach->add_option("--id", part_id,
+                         "reference part id ([a-z][a-z0-9-]*); default from the time");
+  part_teach->add_option("--name", part_display_name, "a name for people (default: the id)");
+  part_teach
+      ->add_option("--path", part_paths,
+                   "a path taught on the part (paths/{id} or the id), one with no reference part "
+                   "yet; repeat for more: all are linked to it, the first gives the default key "
+                   "areas and part frame")
+      ->required();
+  auto* part_pose_opt = part_teach->add_option(
+      "--pose", part_pose,
+      "X,Y,Z (mm),QW,QX,QY,QZ: the part frame T_base_part (default: at the first path's first "
+      "point, z up, x towards its last point)");
+  part_teach->add_option("--sweep-speed-mm-per-s", part_sweep_speed,
+                         "speed of the sweeps, 1 to 100 (default 20)");
+  part_detach_flag(part_teach);
+  auto* part_localise = part->add_subcommand(
+      "localise",
+      "localise the part against a reference part: sweep its key areas, register them, check "
+      "the quality gate (holds the lease; waits)");
+  part_localise->add_option("reference", part_reference, "referenceParts/{id} or the id")
+      ->required();
+  part_localise->add_option("--id", part_id,
+                            "localisation id ([a-z][a-z0-9-]*); default from the time");
+  auto* coarse_pose_opt = part_localise->add_option(
+      "--coarse-pose", coarse_pose,
+      "X,Y,Z (mm),QW,QX,QY,QZ: where the part frame is believed to be, T_base_part (default: "
+      "the overhead camera's)");
+  part_localise->add_option("--max-rms-mm", max_rms_mm,
+                            "the gate's largest residual RMS of the inliers [mm], (0, 10] "
+                            "(default 0.04)");
+  part_localise->add_option("--min-inlier-fraction", min_inlier_fraction,
+                            "the gate's smallest fraction of paired samples, [0, 1] "
+                            "(default 0.5)");
+  part_localise->add_option("--max-rounds", max_rounds,
+                            "rounds of scan and registration at most, 1 to 4 (default 2)");
+  part_detach_flag(part_localise);
+  auto* part_show = part->add_subcommand("show", "one reference part or localisation");
+  part_show->add_option("name", part_name, "referenceParts/{id} or the id, or localisations/{id}")
+      ->required();
+  auto* part_list =
+      part->add_subcommand("list", "reference parts (or localisations), oldest first");
+  auto* localisations_opt =
+      part_list->add_flag("--localisations", list_localisations, "list the localisations");
+  part_list
+      ->add_option("--reference", part_reference,
+                   "only the localisations of this reference part (referenceParts/{id} or "
+                   "the id)")
+      ->needs(localisations_opt);
+  auto* part_delete = part->add_subcommand(
+      "delete", "delete a reference part no path and no localisation refers to");
+  part_delete->add_option("name", part_name, "referenceParts/{id} or the id")->required();
+  auto* part_transfer = part->add_subcommand(
+      "transfer", "a path taught on a reference part moved onto a localised part");
+  part_transfer->add_option("path", transfer_path, "paths/{id} or the id")->required();
+  part_transfer
+      ->add_option("--localisation", transfer_localisation,
+                   "a localisation against the path's reference part: localisations/{id} or "
+                   "the id")
+      ->required();
+  part_transfer->add_option("--out", transfer_out,
+                            "write every moved pose to this CSV file (as path export --format "
+                            "csv)");
+  auto* part_background = part->add_subcommand(
+      "background",
+      "take the overhead camera's image of the empty table for the coarse pose (holds the "
+      "lease; waits)");
+  part_background->add_option("--id", part_id,
+                              "background id ([a-z][a-z0-9-]*); default from the time");
+  part_detach_flag(part_background);
+
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -868,6 +983,41 @@ static int Run(int argc, char** argv) {
   if (*path_delete) return client.PathDelete(path_name);
   if (*path_export) {
     return client.PathExport(path_name, *cellctl::PathFormatFromWord(export_format), export_out);
+  }
+  if (*part_teach) {
+    v1::CreateReferencePartRequest request;
+    request.set_reference_part_id(part_id);
+    request.set_display_name(part_display_name);
+    for (const std::string& p : part_paths) request.add_paths(cellctl::PathName(p));
+    if (*part_pose_opt && !ParsePose("--pose", part_pose, request.mutable_part_pose())) {
+      return kExitUsage;
+    }
+    request.set_sweep_speed_mm_per_s(part_sweep_speed);
+    return client.PartTeachReference(request, part_detach);
+  }
+  if (*part_localise) {
+    v1::LocalisePartRequest request;
+    request.set_localisation_id(part_id);
+    request.set_reference_part(cellctl::ReferencePartName(part_reference));
+    if (*coarse_pose_opt &&
+        !ParsePose("--coarse-pose", coarse_pose, request.mutable_coarse_part_pose())) {
+      return kExitUsage;
+    }
+    request.mutable_gate()->set_max_rms_mm(max_rms_mm);
+    request.mutable_gate()->set_min_inlier_fraction(min_inlier_fraction);
+    request.set_max_rounds(max_rounds);
+    return client.PartLocalise(request, part_detach);
+  }
+  if (*part_show) return client.PartShow(part_name);
+  if (*part_list) return client.PartList(list_localisations, part_reference);
+  if (*part_delete) return client.PartDelete(part_name);
+  if (*part_transfer) {
+    return client.PartTransfer(transfer_path, transfer_localisation, transfer_out);
+  }
+  if (*part_background) {
+    v1::CaptureTableBackgroundRequest request;
+    request.set_table_background_id(part_id);
+    return client.PartBackground(request, part_detach);
   }
   return kExitUsage;
 }

@@ -36,6 +36,17 @@ Teaching (edge models need no lease; the teaching calls wait for their operation
                                             progress=ProgressPrinter())
         cell.export_path(coarse.path.name, "csv", "coarse.csv")
 
+Localisation (the reference part and the localisations need the lease and wait)::
+
+    with CellClient() as cell:
+        with cell.lease():
+            reference = cell.create_reference_part(reference_part_id="block",
+                                                   paths=["seam"], progress=ProgressPrinter())
+            found = cell.localise_part(
+                "block", coarse_part_pose=reference.reference_part.part_pose)
+        print(found.localisation.part_pose, found.localisation.rms_mm)
+        poses = cell.transfer_path("seam", found.localisation.name)  # T_base_feature
+
 The generated modules (``cell.v1.*_pb2``, ``google.rpc.*_pb2``, ``grpc_std.*``) come from the
 CMake target ``cell_proto_python``; put ``<build>/python`` on ``PYTHONPATH``.
 """
@@ -47,8 +58,11 @@ from .client import (
     calibration_name,
     default_client_name,
     edge_model_name,
+    localisation_name,
+    make_key_area,
     make_pose,
     path_name,
+    reference_part_name,
     unpack_response,
 )
 from .errors import STATUS_DETAILS_KEY, CellError, status_code_from_number
@@ -79,9 +93,12 @@ __all__ = [
     "calibration_report",
     "default_client_name",
     "edge_model_name",
+    "localisation_name",
+    "make_key_area",
     "make_pose",
     "path_name",
     "path_rows",
+    "reference_part_name",
     "rpy_deg",
     "standard_deviations",
     "status_code_from_number",

@@ -22,6 +22,8 @@ from ._proto import (
     geometry_pb2,
     health_pb2,
     health_pb2_grpc,
+    localisation_service_pb2,
+    localisation_service_pb2_grpc,
     operation_pb2,
     operations_service_pb2,
     operations_service_pb2_grpc,
@@ -151,6 +153,37 @@ def path_name(name_or_id: str) -> str:
     return name_or_id if "/" in name_or_id else f"paths/{name_or_id}"
 
 
+def reference_part_name(name_or_id: str) -> str:
+    """``"referenceParts/{id}"`` from a resource name (returned as is) or a bare id."""
+    return name_or_id if "/" in name_or_id else f"referenceParts/{name_or_id}"
+
+
+def localisation_name(name_or_id: str) -> str:
+    """``"localisations/{id}"`` from a resource name (returned as is) or a bare id."""
+    return name_or_id if "/" in name_or_id else f"localisations/{name_or_id}"
+
+
+def make_key_area(
+    key_area_id: str,
+    laser_pose: PoseLike,
+    *,
+    length_mm: float = 0.0,
+    spacing_mm: float = 0.0,
+    depth_window_mm: float = 0.0,
+    standoff_mm: float = 0.0,
+) -> "localisation_service_pb2.KeyArea":
+    """A ``cell.v1.KeyArea``: a straight sweep of the laser along its own x, centred on
+    ``laser_pose`` (T_part_laser, in the part frame; its z is the view), ``length_mm`` long
+    (0, 100] (0: 16), a profile every ``spacing_mm`` [0.02, 2] (0: 0.2); points farther than
+    ``depth_window_mm`` (0, 50] (0: 20) from the stand-off ``standoff_mm`` (0: 105) along the
+    view are not the part's. ``key_area_id``: ``[a-z][a-z0-9-]{0,62}``, unique within the part.
+    """
+    return localisation_service_pb2.KeyArea(
+        key_area_id=key_area_id, laser_pose=_pose(laser_pose, "laser_pose"),
+        length_mm=length_mm, spacing_mm=spacing_mm, depth_window_mm=depth_window_mm,
+        standoff_mm=standoff_mm)
+
+
 def _words(value: Union[int, str, None], words: Mapping[str, str]) -> Union[int, str, None]:
     """cellctl's words for an enum value (``"+x"``, ``"stop-and-look"``) as the value's name."""
     if isinstance(value, str):
@@ -254,7 +287,10 @@ class CellClient:
             raise ValueError(f"timeout_s must be positive, got {timeout_s}")
         self.address = address
         self.timeout_s = timeout_s
-        self._channel = grpc.insecure_channel(address)
+        # No limit on what the server sends: a reference part's scans (get_reference_part with
+        # include_scans) are megabytes, above gRPC's default of 4 MiB.
+        self._channel = grpc.insecure_channel(
+            address, options=[("grpc.max_receive_message_length", -1)])
         self._cell = cell_service_pb2_grpc.CellServiceStub(self._channel)
         self._ops = operations_service_pb2_grpc.OperationsServiceStub(self._channel)
         self._robot = robot_service_pb2_grpc.RobotServiceStub(self._channel)
@@ -262,6 +298,8 @@ class CellClient:
         self._sim = sim_service_pb2_grpc.SimServiceStub(self._channel)
         self._calibration = calibration_service_pb2_grpc.CalibrationServiceStub(self._channel)
         self._teaching = teaching_service_pb2_grpc.TeachingServiceStub(self._channel)
+        self._localisation = localisation_service_pb2_grpc.LocalisationServiceStub(
+            self._channel)
         self._health = health_pb2_grpc.HealthStub(self._channel)
         self._lease: Optional[Lease] = None
 
@@ -1250,6 +1288,277 @@ class CellClient:
         with open(out_path, "w", encoding="utf-8", newline="\n") as out:
             write_path(path, format, out)
         return path
+
+    # -- LocalisationService -----------------------------------------------------------------
+
+    @_translate_errors
+    def _start_localisation(self, method: Any, request: Message, detach: bool) -> Any:
+        return method(
+            request, timeout=self.timeout_s, metadata=self._command_metadata(detach)).operation
+
+    def create_reference_part(
+        self,
+        *,
+        reference_part_id: str = "",
+        display_name: str = "",
+        paths: Sequence[str] = (),
+        part_pose: Optional[PoseLike] = None,
+        key_areas: Sequence["localisation_service_pb2.KeyArea"] = (),
+        sweep_speed_mm_per_s: float = 0.0,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "localisation_service_pb2.CreateReferencePartResult":
+        """Teaches a reference part (``referenceParts/{id}``) on the sample part and waits for
+        it: its key areas are swept with the laser, every profile paired with its latched pose,
+        and the scans stored in the part frame. Needs the lease and an active laser calibration.
+
+        The arguments are ``CreateReferencePartRequest``'s (0, empty and None mean the server's
+        defaults): ``reference_part_id`` ``[a-z][a-z0-9-]{0,62}`` (empty: ``"part-"`` and the
+        time); ``paths`` taught on the part (names or ids), none with a reference part yet: they
+        are linked to it, and the first gives the defaults; ``part_pose`` T_base_part (None: at
+        the first path's first point, z up, x towards its last point); ``key_areas`` 2 to 4
+        (:func:`make_key_area`; none: ``"start"``, ``"middle"`` and ``"end"`` along the first
+        path); ``paths`` may be empty when both ``part_pose`` and ``key_areas`` are given;
+        ``sweep_speed_mm_per_s`` [1, 100] (20). ``detach``, ``progress`` and ``timeout_s`` as in
+        :meth:`await_operation`; an interrupted wait cancels the teach.
+
+        Returns the result: the stored ``reference_part`` (without its scans), each key area as
+        scanned (``scans``: profiles, unpaired, points), the ``linked_paths``, the
+        ``condition`` (the key areas' weakest direction against the strongest) and the
+        ``cell_time``.
+
+        Raises:
+            CellError: INVALID_ARGUMENT naming the field (``REQUIRED_FIELD_MISSING`` for
+                ``paths``, ``INVALID_KEY_AREA``), before anything moves; FAILED_PRECONDITION
+                without a laser calibration, without the lease (``LEASE_REQUIRED``), for a path
+                linked already (``PATH_HAS_REFERENCE_PART``), an area out of reach
+                (``KEY_AREA_UNREACHABLE``), one that saw too little of the part
+                (``KEY_AREA_NOT_SEEN``) or areas that leave the part free
+                (``KEY_AREAS_DEGENERATE``); NOT_FOUND for an unknown path; ALREADY_EXISTS for
+                an id in use; ABORTED when a device is busy; CANCELLED. A cancelled or failed
+                teach stores nothing.
+        """
+        request = localisation_service_pb2.CreateReferencePartRequest(
+            reference_part_id=reference_part_id, display_name=display_name,
+            paths=[path_name(p) for p in paths], key_areas=list(key_areas),
+            sweep_speed_mm_per_s=sweep_speed_mm_per_s)
+        if part_pose is not None:
+            request.part_pose.CopyFrom(_pose(part_pose, "part_pose"))
+        operation = self._start_localisation(
+            self._localisation.CreateReferencePart, request, detach)
+        return self.await_operation(
+            operation, localisation_service_pb2.CreateReferencePartResult, progress, timeout_s)
+
+    @_translate_errors
+    def get_reference_part(
+        self, name: str, include_scans: bool = False
+    ) -> "localisation_service_pb2.ReferencePart":
+        """The reference part ``name`` (``"referenceParts/{id}"`` or the id) with its key areas;
+        with ``include_scans`` also its ``reference_scans`` (the stored "CSCN" form, megabytes:
+        the client takes messages of any size)."""
+        request = localisation_service_pb2.GetReferencePartRequest(
+            name=reference_part_name(name), include_scans=include_scans)
+        timeout = self.timeout_s + (30.0 if include_scans else 0.0)
+        return self._localisation.GetReferencePart(request, timeout=timeout).reference_part
+
+    def iter_reference_parts(
+        self, page_size: int = 0
+    ) -> Iterator["localisation_service_pb2.ReferencePart"]:
+        """Yields the reference parts, oldest first (without their scans), fetching further
+        pages as needed.
+
+        Args:
+            page_size: Reference parts per request, 1 to 1000; 0 lets the server choose (50).
+        """
+        request = localisation_service_pb2.ListReferencePartsRequest(page_size=page_size)
+        while True:
+            try:
+                page = self._localisation.ListReferenceParts(request, timeout=self.timeout_s)
+            except grpc.RpcError as exc:
+                raise CellError.from_rpc_error(exc) from None
+            yield from page.reference_parts
+            if not page.next_page_token:
+                return
+            request.page_token = page.next_page_token
+
+    def list_reference_parts(
+        self, page_size: int = 0
+    ) -> List["localisation_service_pb2.ReferencePart"]:
+        """All reference parts, oldest first, following page tokens; see
+        :meth:`iter_reference_parts`."""
+        return list(self.iter_reference_parts(page_size=page_size))
+
+    @_translate_errors
+    def delete_reference_part(self, name: str) -> None:
+        """Deletes the reference part ``name``; FAILED_PRECONDITION for one a path or a
+        localisation refers to."""
+        request = localisation_service_pb2.DeleteReferencePartRequest(
+            name=reference_part_name(name))
+        self._localisation.DeleteReferencePart(request, timeout=self.timeout_s)
+
+    def localise_part(
+        self,
+        reference_part: str,
+        *,
+        localisation_id: str = "",
+        coarse_part_pose: Optional[PoseLike] = None,
+        max_rms_mm: float = 0.0,
+        min_inlier_fraction: float = 0.0,
+        min_area_inlier_fraction: float = 0.0,
+        min_condition: float = 0.0,
+        sweep_speed_mm_per_s: float = 0.0,
+        max_rounds: int = 0,
+        rescan_threshold_mm: float = 0.0,
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "localisation_service_pb2.LocalisePartResult":
+        """Localises the part against the reference part ``reference_part`` (name or id) and
+        waits for it: the key areas swept from the coarse pose, registered to the reference's
+        scans, swept again from the found pose when it moved them, the quality gate, and the
+        record (``localisations/{id}``) stored. Needs the lease and an active laser
+        calibration.
+
+        The arguments are ``LocalisePartRequest``'s (0, empty and None mean the server's
+        defaults): ``localisation_id`` ``[a-z][a-z0-9-]{0,62}`` (empty: ``"loc-"`` and the
+        time); ``coarse_part_pose`` where the part frame is believed to be, T_base_part (X, Y
+        and the rotation about Z matter; None: the overhead camera gives it); the gate:
+        ``max_rms_mm`` (0, 10] (0.04), ``min_inlier_fraction`` [0, 1] (0.5),
+        ``min_area_inlier_fraction`` [0, 1] (0.7), ``min_condition`` (0, 1) (0.001);
+        ``sweep_speed_mm_per_s`` [1, 100] (20); ``max_rounds`` [1, 4] (2) of scan and
+        registration, a further one when the last moved a key area by more than
+        ``rescan_threshold_mm`` (0.3). ``detach``, ``progress`` and ``timeout_s`` as in
+        :meth:`await_operation`; an interrupted wait cancels the localisation.
+
+        Returns the result: the stored ``localisation`` (``part_pose`` found, ``rms_mm``,
+        ``inlier_fraction``, ``iterations``, ``condition``, the correction of the coarse pose,
+        ``coarse_source`` and ``coarse_score``), every round and each key area's fit
+        (``key_area_fits``), and the ``cell_time``.
+
+        Raises:
+            CellError: INVALID_ARGUMENT naming the field, before anything moves; NOT_FOUND for
+                an unknown reference part; FAILED_PRECONDITION without the lease
+                (``LEASE_REQUIRED``), without a laser calibration, without a coarse pose the
+                camera could give (``COARSE_POSE_UNAVAILABLE``), for a sweep out of reach
+                (``KEY_AREA_UNREACHABLE``), scans that do not register
+                (``LOCALISATION_FAILED``) or a match that fails the gate
+                (``LOCALISATION_POOR_MATCH``, the figures in the message); ABORTED when a
+                device is busy; CANCELLED. Nothing is stored unless it succeeds.
+        """
+        request = localisation_service_pb2.LocalisePartRequest(
+            localisation_id=localisation_id, reference_part=reference_part_name(reference_part),
+            gate=localisation_service_pb2.LocalisationGate(
+                max_rms_mm=max_rms_mm, min_inlier_fraction=min_inlier_fraction,
+                min_area_inlier_fraction=min_area_inlier_fraction, min_condition=min_condition),
+            sweep_speed_mm_per_s=sweep_speed_mm_per_s, max_rounds=max_rounds,
+            rescan_threshold_mm=rescan_threshold_mm)
+        if coarse_part_pose is not None:
+            request.coarse_part_pose.CopyFrom(_pose(coarse_part_pose, "coarse_part_pose"))
+        operation = self._start_localisation(self._localisation.LocalisePart, request, detach)
+        return self.await_operation(
+            operation, localisation_service_pb2.LocalisePartResult, progress, timeout_s)
+
+    @_translate_errors
+    def get_localisation(self, name: str) -> "localisation_service_pb2.Localisation":
+        """The localisation record ``name`` (``"localisations/{id}"`` or the id)."""
+        request = localisation_service_pb2.GetLocalisationRequest(name=localisation_name(name))
+        return self._localisation.GetLocalisation(request, timeout=self.timeout_s).localisation
+
+    def delete_localisation(self, name: str) -> None:
+        """Deletes the localisation record ``name``; FAILED_PRECONDITION for one a run was
+        moved by."""
+        request = localisation_service_pb2.DeleteLocalisationRequest(name=localisation_name(name))
+        self._localisation.DeleteLocalisation(request, timeout=self.timeout_s)
+
+    def iter_localisations(
+        self, reference_part: Optional[str] = None, page_size: int = 0
+    ) -> Iterator["localisation_service_pb2.Localisation"]:
+        """Yields the localisation records, oldest first, optionally only those of
+        ``reference_part`` (name or id), fetching further pages as needed.
+
+        Args:
+            page_size: Records per request, 1 to 1000; 0 lets the server choose (50).
+        """
+        request = localisation_service_pb2.ListLocalisationsRequest(
+            reference_part=reference_part_name(reference_part) if reference_part else "",
+            page_size=page_size)
+        while True:
+            try:
+                page = self._localisation.ListLocalisations(request, timeout=self.timeout_s)
+            except grpc.RpcError as exc:
+                raise CellError.from_rpc_error(exc) from None
+            yield from page.localisations
+            if not page.next_page_token:
+                return
+            request.page_token = page.next_page_token
+
+    def list_localisations(
+        self, reference_part: Optional[str] = None, page_size: int = 0
+    ) -> List["localisation_service_pb2.Localisation"]:
+        """All localisation records (of ``reference_part``), oldest first, following page
+        tokens; see :meth:`iter_localisations`."""
+        return list(self.iter_localisations(reference_part=reference_part, page_size=page_size))
+
+    def transfer_path(
+        self,
+        path: str,
+        localisation: str,
+        out_path: Optional[Union[str, "os.PathLike[str]"]] = None,
+    ) -> List["geometry_pb2.Pose"]:
+        """The path ``path`` (name or id), taught on a reference part, moved onto the part of
+        the localisation ``localisation`` (name or id, against that reference part): its poses
+        T_base_feature in the base frame. With ``out_path`` they are also written there as a
+        csv (:mod:`cellclient.path_export`; the same file as ``cellctl part transfer --out``).
+
+        Raises:
+            CellError: NOT_FOUND for an unknown path or localisation; FAILED_PRECONDITION
+                ``PATH_NOT_ON_REFERENCE_PART`` when the path was not taught on the
+                localisation's reference part.
+            OSError: the file cannot be written.
+        """
+        request = localisation_service_pb2.TransferPathRequest(
+            path=path_name(path), localisation=localisation_name(localisation))
+        try:
+            response = self._localisation.TransferPath(request, timeout=self.timeout_s + 30.0)
+        except grpc.RpcError as exc:
+            raise CellError.from_rpc_error(exc) from None
+        poses = list(response.feature_poses)
+        if out_path is not None:
+            moved = teaching_service_pb2.Path(
+                name=request.path, pose_count=len(poses), feature_poses=poses)
+            with open(out_path, "w", encoding="utf-8", newline="\n") as out:
+                write_path(moved, "csv", out)
+        return poses
+
+    def capture_table_background(
+        self,
+        *,
+        table_background_id: str = "",
+        detach: bool = False,
+        progress: Optional[ProgressCallback] = None,
+        timeout_s: Optional[float] = None,
+    ) -> "localisation_service_pb2.CaptureTableBackgroundResult":
+        """Takes the overhead camera's image of the empty table (the tool parked out of view),
+        the background the overhead camera's coarse pose tells the part from, and waits for it;
+        the newest one is used. Needs the lease and an active overhead calibration.
+        ``table_background_id``: ``[a-z][a-z0-9-]{0,62}`` (empty: ``"bg-"`` and the time);
+        ``detach``, ``progress`` and ``timeout_s`` as in :meth:`await_operation`.
+
+        Returns the result: the stored ``table_background`` (name, image size, calibration).
+
+        Raises:
+            CellError: FAILED_PRECONDITION without an active overhead calibration or the lease;
+                ABORTED when the robot is busy; CANCELLED; UNIMPLEMENTED from a server without
+                it.
+        """
+        request = localisation_service_pb2.CaptureTableBackgroundRequest(
+            table_background_id=table_background_id)
+        operation = self._start_localisation(
+            self._localisation.CaptureTableBackground, request, detach)
+        return self.await_operation(
+            operation, localisation_service_pb2.CaptureTableBackgroundResult, progress,
+            timeout_s)
 
     # -- SimService (the mock cell only) --------------------------------------------------
 

@@ -10,3 +10,7 @@ cell_add_pytest(python_calibration "${CMAKE_CURRENT_SOURCE_DIR}/test_calibration
 # and path export, and cellctl model / teach / path (the locate PNG, the exports byte for byte),
 # on a mock cell 20 times faster than real time.
 cell_add_pytest(python_teaching "${CMAKE_CURRENT_SOURCE_DIR}/test_teaching.py" TIMEOUT 600)
+# The localisation clients: the Python client's reference parts, localise_part, localisations,
+# transfer_path and capture_table_background, and cellctl part (teach-reference, localise, show,
+# list, delete, transfer, background), on a mock cell 20 times faster than real time.
+cell_add_pytest(python_localisation "${CMAKE_CURRENT_SOURCE_DIR}/test_localisation.py" TIMEOUT 600)
