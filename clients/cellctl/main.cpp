@@ -646,7 +646,7 @@ static int Run(int argc, char** argv) {
       "the overhead camera's)");
   part_localise->add_option("--max-rms-mm", max_rms_mm,
                             "the gate's largest residual RMS of the inliers [mm], (0, 10] "
-                            "(default 0.04)");
+                            "(default 0.08)");
   part_localise->add_option("--min-inlier-fraction", min_inlier_fraction,
                             "the gate's smallest fraction of paired samples, [0, 1] "
                             "(default 0.5)");

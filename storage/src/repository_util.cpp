@@ -148,8 +148,8 @@ void RequirePng(std::string_view field, const Blob& png, bool allow_empty) {
   if (png.size() < kSignature.size() ||
       !std::equal(kSignature.begin(), kSignature.end(), png.begin())) {
     throw InvalidArgumentError(
-        std::string(field), fmt::format("{} is not a PNG file (no PNG signature in its {} bytes)",
-                                        field, png.size()));
+        std::string(field),
+        fmt::format("{} is not a PNG file (no PNG signature in its {} bytes)", field, png.size()));
   }
 }
 

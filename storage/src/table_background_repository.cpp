@@ -45,10 +45,9 @@ TableBackground TableBackgroundRepository::Create(const TableBackground& backgro
     if (internal::Exists(connection, "SELECT 1 FROM table_backgrounds WHERE id = ?", stored.id)) {
       throw AlreadyExistsError(name);
     }
-    internal::RequireReferenced(connection, "SELECT 1 FROM calibrations WHERE id = ?",
-                                stored.calibration_id,
-                                CalibrationRepository::ResourceName(stored.calibration_id),
-                                "calibration_id", name);
+    internal::RequireReferenced(
+        connection, "SELECT 1 FROM calibrations WHERE id = ?", stored.calibration_id,
+        CalibrationRepository::ResourceName(stored.calibration_id), "calibration_id", name);
     StatementUse s = connection.Use(
         "INSERT INTO table_backgrounds (id, image_png, calibration_id, produced_by, "
         "create_time_us) VALUES (?, ?, ?, ?, ?)");

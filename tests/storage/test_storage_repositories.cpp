@@ -1217,8 +1217,9 @@ TEST_F(StorageRepositoriesTest, TableBackgroundsKeepTheNewestAndTheirCalibration
   TableBackground bad = b;
   bad.id = "bg-3";
   bad.image_png = {1, 2, 3};
-  ExpectThrows<InvalidArgumentError>([&] { backgrounds.Create(bad); },
-                                     "image_png is not a PNG file (no PNG signature in its 3 bytes)");
+  ExpectThrows<InvalidArgumentError>(
+      [&] { backgrounds.Create(bad); },
+      "image_png is not a PNG file (no PNG signature in its 3 bytes)");
   bad.image_png.clear();
   ExpectThrows<InvalidArgumentError>([&] { backgrounds.Create(bad); }, "image_png is not a PNG");
   bad.image_png = b.image_png;

@@ -1424,8 +1424,8 @@ class CellClient:
         defaults): ``localisation_id`` ``[a-z][a-z0-9-]{0,62}`` (empty: ``"loc-"`` and the
         time); ``coarse_part_pose`` where the part frame is believed to be, T_base_part (X, Y
         and the rotation about Z matter; None: the overhead camera gives it); the gate:
-        ``max_rms_mm`` (0, 10] (0.04), ``min_inlier_fraction`` [0, 1] (0.5),
-        ``min_area_inlier_fraction`` [0, 1] (0.7), ``min_condition`` (0, 1) (0.001);
+        ``max_rms_mm`` (0, 10] (0.08), ``min_inlier_fraction`` [0, 1] (0.5),
+        ``min_area_inlier_fraction`` [0, 1] (0.6), ``min_condition`` (0, 1) (0.001);
         ``sweep_speed_mm_per_s`` [1, 100] (20); ``max_rounds`` [1, 4] (2) of scan and
         registration, a further one when the last moved a key area by more than
         ``rescan_threshold_mm`` (0.3). ``detach``, ``progress`` and ``timeout_s`` as in

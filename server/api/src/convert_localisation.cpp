@@ -32,8 +32,8 @@ localisation::KeyArea FromProto(const cell::v1::KeyArea& area, const std::string
   localisation::KeyArea a;
   const localisation::KeyArea defaults;
   a.name = area.key_area_id();
-  a.T_part_laser = FromProto(area.laser_pose(), field + ".laser_pose", area.has_laser_pose())
-                       .ToIsometry();
+  a.T_part_laser =
+      FromProto(area.laser_pose(), field + ".laser_pose", area.has_laser_pose()).ToIsometry();
   a.length_mm = OrDefault(area.length_mm(), defaults.length_mm);
   a.spacing_mm = OrDefault(area.spacing_mm(), defaults.spacing_mm);
   a.depth_window_mm = OrDefault(area.depth_window_mm(), defaults.depth_window_mm);
@@ -61,8 +61,7 @@ ReferencePartRequest FromProto(const cell::v1::CreateReferencePartRequest& reque
   r.reference_part_id = request.reference_part_id();
   r.display_name = request.display_name();
   for (int i = 0; i < request.paths_size(); ++i) {
-    r.path_ids.push_back(
-        ParseResourceName(request.paths(i), "paths", fmt::format("paths[{}]", i)));
+    r.path_ids.push_back(ParseResourceName(request.paths(i), "paths", fmt::format("paths[{}]", i)));
   }
   if (request.has_part_pose()) r.T_base_part = FromProto(request.part_pose(), "part_pose");
   for (int i = 0; i < request.key_areas_size(); ++i) {
@@ -202,8 +201,7 @@ cell::v1::TableBackground ToProto(const storage::TableBackground& background, in
 
 cell::v1::CaptureTableBackgroundResult ToProto(const TableBackgroundResult& result) {
   cell::v1::CaptureTableBackgroundResult out;
-  *out.mutable_table_background() =
-      ToProto(result.background, result.width_px, result.height_px);
+  *out.mutable_table_background() = ToProto(result.background, result.width_px, result.height_px);
   return out;
 }
 

@@ -97,8 +97,7 @@ LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isomet
   return record;
 }
 
-Cell::SweepSequences Cell::SweepProfiles(OperationContext& context,
-                                         const Eigen::Isometry3d& start,
+Cell::SweepSequences Cell::SweepProfiles(OperationContext& context, const Eigen::Isometry3d& start,
                                          const Eigen::Isometry3d& end, double speed_mm_per_s,
                                          double rate_hz, const std::string& stage,
                                          const std::function<void(const ScanSample&)>& paired) {

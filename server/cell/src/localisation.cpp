@@ -56,6 +56,19 @@ localisation::ScanCloud InFrame(localisation::ScanCloud scan, const Eigen::Isome
   return scan;
 }
 
+// Of the first round's starts (the coarse pose has no tilt).
+constexpr double kTiltStartRad = 3.0 * M_PI / 180.0;
+
+// Whether registration `a` fits better than `b`: converged first, then more of the samples
+// paired (a wrong basin pairs fewer), then the lower residual.
+bool Better(const localisation::IcpResult& a, const localisation::IcpResult& b) {
+  if (a.converged != b.converged) return a.converged;
+  if (std::abs(a.inlier_fraction - b.inlier_fraction) > 0.02) {
+    return a.inlier_fraction > b.inlier_fraction;
+  }
+  return a.rms_mm < b.rms_mm;
+}
+
 // The weakest direction of the normal matrix against the strongest.
 double Condition(const localisation::IcpResult& r) {
   const double strongest = r.conditioning(5);
@@ -104,9 +117,9 @@ ReferencePartRecord Cell::ParseReferencePart(storage::ReferencePart stored) {
     try {
       record.silhouette = vision::SilhouetteFromJson(record.stored.silhouette_json);
     } catch (const std::invalid_argument& e) {
-      throw Error(ErrorCode::kInternal, "REFERENCE_PART_CORRUPT",
-                  fmt::format("referenceParts/{}: its silhouette cannot be read: {}", id,
-                              e.what()));
+      throw Error(
+          ErrorCode::kInternal, "REFERENCE_PART_CORRUPT",
+          fmt::format("referenceParts/{}: its silhouette cannot be read: {}", id, e.what()));
     }
   }
   return record;
@@ -138,9 +151,9 @@ std::shared_ptr<const Cell::IndexedPart> Cell::IndexedReferencePart(const std::s
   try {
     scans = localisation::DecodeScans(record.stored.reference_scans);
   } catch (const localisation::ScanCloudError& e) {
-    throw Error(ErrorCode::kInternal, "REFERENCE_PART_CORRUPT",
-                fmt::format("referenceParts/{}: its reference scans cannot be read: {}", id,
-                            e.what()));
+    throw Error(
+        ErrorCode::kInternal, "REFERENCE_PART_CORRUPT",
+        fmt::format("referenceParts/{}: its reference scans cannot be read: {}", id, e.what()));
   }
   part->indexed = std::make_unique<localisation::IndexedReference>(Concatenated(scans));
   std::lock_guard lock(references_mutex_);
@@ -215,8 +228,7 @@ std::vector<localisation::ScanCloud> Cell::ScanKeyAreas(
       return SweepProfiles(
           context, ends.start * T_wrist_laser.inverse(), ends.end * T_wrist_laser.inverse(),
           speed_mm_per_s, rate_hz, "key area \"" + area.name + "\"", [&](const ScanSample& s) {
-            localisation::AppendProfileRow(area,
-                                           s.pose->T_base_wrist.ToIsometry() * T_wrist_laser,
+            localisation::AppendProfileRow(area, s.pose->T_base_wrist.ToIsometry() * T_wrist_laser,
                                            s.profile, floor_mm, scan);
           });
     };
@@ -228,8 +240,7 @@ std::vector<localisation::ScanCloud> Cell::ScanKeyAreas(
       sequences = sweep(turn_first ? Turned(planned) : planned);
     } catch (const DriverError& e) {
       if (turn_first || e.reason() != DriverErrorReason::kSingular) throw;
-      spdlog::info("key area \"{}\": {}; sweeping it with the laser turned", area.name,
-                   e.what());
+      spdlog::info("key area \"{}\": {}; sweeping it with the laser turned", area.name, e.what());
       sequences = sweep(Turned(planned));
     }
     KeyAreaScan f;
@@ -262,9 +273,9 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
     const std::string why = localisation::ValidateKeyArea(request.key_areas[i]);
     internal::CheckRange(why.empty(), "key_areas", fmt::format("key_areas[{}]: {}", i, why));
     for (std::size_t j = 0; j < i; ++j) {
-      internal::CheckRange(request.key_areas[j].name != request.key_areas[i].name, "key_areas",
-                           fmt::format("key_areas[{}]: the name \"{}\" is repeated", i,
-                                       request.key_areas[i].name));
+      internal::CheckRange(
+          request.key_areas[j].name != request.key_areas[i].name, "key_areas",
+          fmt::format("key_areas[{}]: the name \"{}\" is repeated", i, request.key_areas[i].name));
     }
   }
   if (request.path_ids.empty() && (request.key_areas.empty() || !request.T_base_part)) {
@@ -276,8 +287,7 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
   if (request.T_base_part) {
     internal::CheckRange(request.T_base_part->position_mm.allFinite() &&
                              std::abs(request.T_base_part->orientation.norm() - 1.0) < 1e-6,
-                         "part_pose",
-                         "part_pose must be finite with a unit quaternion");
+                         "part_pose", "part_pose must be finite with a unit quaternion");
   }
   const double max_rate = hardware_->scanner().info().max_rate_hz;
   const std::string id = NewReferencePartId(request.reference_part_id);
@@ -317,11 +327,11 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
   }
   for (const localisation::KeyArea& a : areas) {
     const double rate = request.sweep_speed_mm_per_s / a.spacing_mm;
-    internal::CheckRange(rate <= max_rate, "sweep_speed_mm_per_s",
-                         fmt::format("key area \"{}\": {} mm/s at {} mm a profile needs {} Hz, "
-                                     "above the scanner's {} Hz",
-                                     a.name, request.sweep_speed_mm_per_s, a.spacing_mm, rate,
-                                     max_rate));
+    internal::CheckRange(
+        rate <= max_rate, "sweep_speed_mm_per_s",
+        fmt::format("key area \"{}\": {} mm/s at {} mm a profile needs {} Hz, "
+                    "above the scanner's {} Hz",
+                    a.name, request.sweep_speed_mm_per_s, a.spacing_mm, rate, max_rate));
   }
   const storage::Calibration laser = ActiveLaserCalibration();
   const Eigen::Isometry3d T_wrist_laser = laser.T_wrist_x->ToIsometry();
@@ -359,8 +369,8 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
         ReferencePartResult result;
         result.key_areas = areas;
         const std::vector<localisation::ScanCloud> scans =
-            ScanKeyAreas(context, areas, T_base_part, T_wrist_laser,
-                         request.sweep_speed_mm_per_s, 0.0, 85.0, true, &result.scans);
+            ScanKeyAreas(context, areas, T_base_part, T_wrist_laser, request.sweep_speed_mm_per_s,
+                         0.0, 85.0, true, &result.scans);
         context.ReportProgress("indexing the reference scans", 85.0);
         std::vector<localisation::ScanCloud> in_part;
         for (const localisation::ScanCloud& s : scans) {
@@ -371,8 +381,8 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
         part->indexed = std::make_unique<localisation::IndexedReference>(cloud);
         // The reference registered on itself: its conditioning says whether the key areas hold
         // every degree of freedom.
-        const localisation::IcpResult self =
-            localisation::RegisterPointToPlane(cloud, *part->indexed, Eigen::Isometry3d::Identity());
+        const localisation::IcpResult self = localisation::RegisterPointToPlane(
+            cloud, *part->indexed, Eigen::Isometry3d::Identity());
         result.degenerate = self.degenerate;
         result.condition = Condition(self);
         if (self.degenerate) {
@@ -442,26 +452,25 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
                                           const CommandContext& command) {
   CheckSpeed(request.sweep_speed_mm_per_s);
   const LocalisationGate& gate = request.gate;
-  internal::CheckRange(std::isfinite(gate.max_rms_mm) && gate.max_rms_mm > 0.0 &&
-                           gate.max_rms_mm <= 10.0,
-                       "gate.max_rms_mm",
-                       fmt::format("gate.max_rms_mm must be in (0, 10], got {}", gate.max_rms_mm));
+  internal::CheckRange(
+      std::isfinite(gate.max_rms_mm) && gate.max_rms_mm > 0.0 && gate.max_rms_mm <= 10.0,
+      "gate.max_rms_mm",
+      fmt::format("gate.max_rms_mm must be in (0, 10], got {}", gate.max_rms_mm));
   for (const auto& [value, field] :
        {std::pair<double, const char*>{gate.min_inlier_fraction, "gate.min_inlier_fraction"},
         {gate.min_area_inlier_fraction, "gate.min_area_inlier_fraction"}}) {
     internal::CheckRange(value >= 0.0 && value <= 1.0, field,
                          fmt::format("{} must be in [0, 1], got {}", field, value));
   }
-  internal::CheckRange(gate.min_condition > 0.0 && gate.min_condition < 1.0, "gate.min_condition",
-                       fmt::format("gate.min_condition must be in (0, 1), got {}",
-                                   gate.min_condition));
+  internal::CheckRange(
+      gate.min_condition > 0.0 && gate.min_condition < 1.0, "gate.min_condition",
+      fmt::format("gate.min_condition must be in (0, 1), got {}", gate.min_condition));
   internal::CheckRange(request.max_rounds >= 1 && request.max_rounds <= 4, "max_rounds",
                        fmt::format("max_rounds must be in [1, 4], got {}", request.max_rounds));
-  internal::CheckRange(std::isfinite(request.rescan_threshold_mm) &&
-                           request.rescan_threshold_mm >= 0.0,
-                       "rescan_threshold_mm",
-                       fmt::format("rescan_threshold_mm must be >= 0, got {}",
-                                   request.rescan_threshold_mm));
+  internal::CheckRange(
+      std::isfinite(request.rescan_threshold_mm) && request.rescan_threshold_mm >= 0.0,
+      "rescan_threshold_mm",
+      fmt::format("rescan_threshold_mm must be >= 0, got {}", request.rescan_threshold_mm));
   if (request.reference_part_id.empty()) {
     throw Error(ErrorCode::kInvalidArgument, "REQUIRED_FIELD_MISSING",
                 "reference_part is required: the reference part to localise against",
@@ -494,9 +503,10 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
   if (!request.coarse_T_base_part) {
     std::string why;
     if (!reference->silhouette) {
-      why = fmt::format("referenceParts/{} has no silhouette (it was taught without an overhead "
-                        "calibration and table background)",
-                        reference->stored.id);
+      why = fmt::format(
+          "referenceParts/{} has no silhouette (it was taught without an overhead "
+          "calibration and table background)",
+          reference->stored.id);
     } else {
       overhead = LoadOverheadView(&why);
     }
@@ -573,9 +583,10 @@ OperationSnapshot Cell::StartLocalisePart(const LocaliseRequest& request,
                                       first_failure->what(), e.what()));
             }
             first_failure = e;
-            spdlog::info("localisations/{}: the first orientation failed ({}); trying the "
-                         "silhouette's other one",
-                         id, e.what());
+            spdlog::info(
+                "localisations/{}: the first orientation failed ({}); trying the "
+                "silhouette's other one",
+                id, e.what());
           }
         }
         context.ThrowIfCancelled("the localisation");
@@ -645,8 +656,25 @@ Cell::Attempt Cell::LocaliseFrom(OperationContext& context, const LocaliseReques
                          from + 0.8 * span, false, &r.scans);
     context.ReportProgress(fmt::format("registering (round {})", round + 1), from + 0.8 * span);
     const localisation::IcpSettings settings = localisation::LocalisationRoundSettings(round == 0);
-    r.registration = localisation::RegisterPointToPlane(Concatenated(scans), *reference.indexed,
-                                                        pose.inverse(), settings);
+    const localisation::OrientedCloud moving = Concatenated(scans);
+    r.registration =
+        localisation::RegisterPointToPlane(moving, *reference.indexed, pose.inverse(), settings);
+    if (round == 0) {
+      // The coarse pose has no tilt, and a part tilted by up to 5 degrees puts the ends of the
+      // key areas some 10 mm off: the first round also starts from the coarse pose tilted by
+      // kTiltStartRad about the part's x and y, both ways, and keeps the registration that
+      // pairs the most of its samples (then the lowest residual).
+      const Eigen::Vector3d axes[] = {Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitY()};
+      for (const Eigen::Vector3d& axis : axes) {
+        for (const double sign : {1.0, -1.0}) {
+          const Eigen::Isometry3d tilted =
+              pose * Eigen::Isometry3d(Eigen::AngleAxisd(sign * kTiltStartRad, axis));
+          const localisation::IcpResult other = localisation::RegisterPointToPlane(
+              moving, *reference.indexed, tilted.inverse(), settings);
+          if (Better(other, r.registration)) r.registration = other;
+        }
+      }
+    }
     // A round before the last that came near but did not settle hands its pose on: the next
     // round's rescans start from it.
     const bool last_round = round + 1 == request.max_rounds;
@@ -697,8 +725,7 @@ Cell::Attempt Cell::LocaliseFrom(OperationContext& context, const LocaliseReques
   for (const localisation::AreaFit& f : attempt.area_fits) {
     if (f.inlier_fraction < limits.min_area_inlier_fraction) {
       failed.push_back(fmt::format("key area \"{}\" fits with {:.3f} of its points, below {:.3f}",
-                                   f.key_area, f.inlier_fraction,
-                                   limits.min_area_inlier_fraction));
+                                   f.key_area, f.inlier_fraction, limits.min_area_inlier_fraction));
     }
   }
   const double condition = Condition(icp);
@@ -708,9 +735,12 @@ Cell::Attempt Cell::LocaliseFrom(OperationContext& context, const LocaliseReques
                                  icp.degenerate ? " (a degree of freedom is free)" : ""));
   }
   if (!failed.empty()) {
+    const Eigen::Vector3d x = start.linear().col(0);
     throw Error(ErrorCode::kFailedPrecondition, "LOCALISATION_POOR_MATCH",
-                fmt::format("the part does not match referenceParts/{}: {}; nothing was stored",
-                            reference.stored.id, fmt::join(failed, "; ")));
+                fmt::format("the part does not match referenceParts/{}: {} (from the coarse pose "
+                            "x {:.2f} y {:.2f} mm, yaw {:.2f} deg); nothing was stored",
+                            reference.stored.id, fmt::join(failed, "; "), start.translation().x(),
+                            start.translation().y(), RadToDeg(std::atan2(x.y(), x.x()))));
   }
   return attempt;
 }
@@ -720,26 +750,26 @@ std::vector<Pose> Cell::TransferPath(const std::string& path_id,
   return WithDatabase([&](storage::Database& db) {
     storage::PathRepository paths(db);
     const storage::Path path = paths.Get(path_id);
-    const storage::Localisation localised = storage::LocalisationRepository(db).Get(localisation_id);
+    const storage::Localisation localised =
+        storage::LocalisationRepository(db).Get(localisation_id);
     if (path.reference_part_id != localised.reference_part_id) {
-      throw Error(ErrorCode::kFailedPrecondition, "PATH_NOT_ON_REFERENCE_PART",
-                  fmt::format("paths/{} was taught on {}, localisations/{} is against "
-                              "referenceParts/{}",
-                              path.id,
-                              path.reference_part_id.empty()
-                                  ? std::string("no reference part")
-                                  : "referenceParts/" + path.reference_part_id,
-                              localised.id, localised.reference_part_id),
-                  "path");
+      throw Error(
+          ErrorCode::kFailedPrecondition, "PATH_NOT_ON_REFERENCE_PART",
+          fmt::format("paths/{} was taught on {}, localisations/{} is against "
+                      "referenceParts/{}",
+                      path.id,
+                      path.reference_part_id.empty() ? std::string("no reference part")
+                                                     : "referenceParts/" + path.reference_part_id,
+                      localised.id, localised.reference_part_id),
+          "path");
     }
     const storage::ReferencePart reference =
         storage::ReferencePartRepository(db).Get(localised.reference_part_id);
     std::vector<Eigen::Isometry3d> taught;
     for (const Pose& p : paths.LoadPoses(path.id)) taught.push_back(p.ToIsometry());
     std::vector<Pose> out;
-    for (const Eigen::Isometry3d& T :
-         localisation::TransferPath(taught, reference.T_base_part.ToIsometry(),
-                                    localised.T_base_part.ToIsometry())) {
+    for (const Eigen::Isometry3d& T : localisation::TransferPath(
+             taught, reference.T_base_part.ToIsometry(), localised.T_base_part.ToIsometry())) {
       out.push_back(Pose::FromIsometry(T));
       out.back().orientation.normalize();
     }

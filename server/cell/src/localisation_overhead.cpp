@@ -6,8 +6,8 @@
 #include <vector>
 
 #include <fmt/format.h>
-#include <opencv2/imgcodecs.hpp>
 #include <spdlog/spdlog.h>
+#include <opencv2/imgcodecs.hpp>
 
 #include "cell_internal.h"
 #include "cellsrv/cell/cell.h"
@@ -149,10 +149,11 @@ CoarseLocation Cell::LocateWithOverhead(OperationContext& context, const Overhea
     coarse.alternative = at(other);
     coarse.alternative.translation().head<2>() = xy;
   }
-  spdlog::info("overhead camera: referenceParts/{} at x {:.2f} y {:.2f} mm, yaw {:.2f} deg, "
-               "score {:.3f}{}",
-               reference.stored.id, seen.xy_mm.x(), seen.xy_mm.y(), RadToDeg(seen.yaw_rad),
-               seen.score, coarse.symmetric ? " (symmetric)" : "");
+  spdlog::info(
+      "overhead camera: referenceParts/{} at x {:.2f} y {:.2f} mm, yaw {:.2f} deg, "
+      "score {:.3f}{}",
+      reference.stored.id, seen.xy_mm.x(), seen.xy_mm.y(), RadToDeg(seen.yaw_rad), seen.score,
+      coarse.symmetric ? " (symmetric)" : "");
   return coarse;
 }
 
@@ -178,9 +179,8 @@ OperationSnapshot Cell::StartCaptureTableBackground(const std::string& backgroun
         return false;
       }
     };
-    return internal::NewResourceId("bg", background_id, "table_background_id",
-                                   "tableBackgrounds", "TABLE_BACKGROUND_EXISTS",
-                                   "choose another id", taken);
+    return internal::NewResourceId("bg", background_id, "table_background_id", "tableBackgrounds",
+                                   "TABLE_BACKGROUND_EXISTS", "choose another id", taken);
   });
   const std::string camera_id = options_.calibration.overhead_camera;
   const bool detach = Detach(command);

@@ -8,8 +8,8 @@
 #include <random>
 #include <unordered_map>
 
-#include <Eigen/Eigenvalues>
 #include <fmt/format.h>
+#include <Eigen/Eigenvalues>
 
 namespace cellsrv::localisation {
 
@@ -403,8 +403,7 @@ IcpResult RegisterPointToPlane(const OrientedCloud& moving, const IndexedReferen
       result.failure_message = fmt::format(
           "did not converge in the {} iterations allowed to its {} stage (residual {:.4f} mm, "
           "{:.3f} of the samples paired)",
-          max_iterations, stage == 0 ? "first" : "refining", result.rms_mm,
-          result.inlier_fraction);
+          max_iterations, stage == 0 ? "first" : "refining", result.rms_mm, result.inlier_fraction);
       break;
     }
   }

@@ -64,8 +64,8 @@ Eigen::Isometry3d PoseFromJson(const Json::Value& v, const std::string& where) {
   }
   Eigen::Quaterniond q(c[3], c[4], c[5], c[6]);
   if (std::abs(q.norm() - 1.0) > 1e-6) {
-    throw std::invalid_argument(fmt::format("{}'s orientation is not a unit quaternion (norm {})",
-                                            where, q.norm()));
+    throw std::invalid_argument(
+        fmt::format("{}'s orientation is not a unit quaternion (norm {})", where, q.norm()));
   }
   q.normalize();
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
@@ -129,8 +129,8 @@ std::vector<KeyArea> DefaultKeyAreas(const std::vector<Eigen::Isometry3d>& T_par
     const Eigen::Vector3d view = turn * R.col(2);
     KeyArea a;
     a.name = name;
-    a.T_part_laser = Frame(T_part_feature.translation() - settings.standoff_mm * view,
-                           y.cross(view), view);
+    a.T_part_laser =
+        Frame(T_part_feature.translation() - settings.standoff_mm * view, y.cross(view), view);
     a.length_mm = length_mm;
     a.spacing_mm = settings.spacing_mm;
     a.standoff_mm = settings.standoff_mm;
@@ -252,11 +252,10 @@ std::vector<KeyArea> KeyAreasFromJson(std::string_view json) {
     KeyArea a;
     a.name = e["name"].asString();
     a.T_part_laser = PoseFromJson(e["T_part_laser"], where + ".T_part_laser");
-    for (const auto& [key, field] :
-         {std::pair<const char*, double*>{"length_mm", &a.length_mm},
-          {"spacing_mm", &a.spacing_mm},
-          {"depth_window_mm", &a.depth_window_mm},
-          {"standoff_mm", &a.standoff_mm}}) {
+    for (const auto& [key, field] : {std::pair<const char*, double*>{"length_mm", &a.length_mm},
+                                     {"spacing_mm", &a.spacing_mm},
+                                     {"depth_window_mm", &a.depth_window_mm},
+                                     {"standoff_mm", &a.standoff_mm}}) {
       if (!e[key].isNumeric()) {
         throw std::invalid_argument(fmt::format("{}.{} is missing or not a number", where, key));
       }

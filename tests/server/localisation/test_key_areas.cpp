@@ -219,8 +219,8 @@ TEST_F(KeyAreaScene, DefaultKeyAreasConvergeFromTheOverheadCamerasPoseOnTiltedPa
       for (const KeyArea& a : areas) moving.push_back(Sweep(a, found));
       result = RegisterPointToPlane(Concatenated(moving), reference, found.inverse(),
                                     LocalisationRoundSettings(round == 0));
-      ASSERT_TRUE(result.converged) << "placement " << n << " round " << round << ": "
-                                    << result.failure_message;
+      ASSERT_TRUE(result.converged)
+          << "placement " << n << " round " << round << ": " << result.failure_message;
       EXPECT_FALSE(result.degenerate);
       found = result.T_reference_moving.inverse();
       const Eigen::Isometry3d error = truth.inverse() * found;

@@ -163,8 +163,8 @@ TEST(PartSilhouette, LearningFlagsSymmetryAndTheJsonRoundTripsExactly) {
   EXPECT_EQ(back.symmetric, rectangle.symmetric);
   EXPECT_EQ(back.symmetric_yaw_rad, rectangle.symmetric_yaw_rad);
 
-  for (const char* bad : {"", "[]", R"({"version":2})",
-                          R"({"version":1,"outline_part_mm":[[0,0]]})"}) {
+  for (const char* bad :
+       {"", "[]", R"({"version":2})", R"({"version":1,"outline_part_mm":[[0,0]]})"}) {
     SCOPED_TRACE(bad);
     EXPECT_THROW(SilhouetteFromJson(bad), std::invalid_argument);
   }

@@ -81,9 +81,9 @@ class LocalisationRepository {
   /// @throws InvalidArgumentError naming the field for a bad or repeated id
   ///   ("calibration_ids[i]" in the list), a bad reference_part_id, a non-finite or non-unit
   ///   T_base_part or coarse_T_base_part, a coarse_source other than the two, a non-finite
-  ///   figure, a coarse_score outside [0, 1], a negative rms_mm, condition, translation_correction_mm or
-  ///   rotation_correction_rad, an inlier_fraction outside [0, 1], negative iterations or an
-  ///   empty produced_by.
+  ///   figure, a coarse_score outside [0, 1], a negative rms_mm, condition,
+  ///   translation_correction_mm or rotation_correction_rad, an inlier_fraction outside [0, 1],
+  ///   negative iterations or an empty produced_by.
   /// @throws NotFoundError if the reference part or a calibration does not exist.
   /// @throws AlreadyExistsError if the id is taken.
   Localisation Create(const Localisation& localisation);

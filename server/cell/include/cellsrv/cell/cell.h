@@ -383,8 +383,8 @@ class Cell {
     std::int64_t unpaired = 0;  // Left out: their latched pose never came.
   };
   SweepSequences SweepProfiles(OperationContext& context, const Eigen::Isometry3d& start,
-                               const Eigen::Isometry3d& end, double speed_mm_per_s,
-                               double rate_hz, const std::string& stage,
+                               const Eigen::Isometry3d& end, double speed_mm_per_s, double rate_hz,
+                               const std::string& stage,
                                const std::function<void(const ScanSample&)>& paired);
   // The calibration id a procedure will store: `requested` checked (kInvalidArgument naming
   // `calibration_id`, kAlreadyExists), or a new "{prefix}-YYYYMMDD-HHMMSS[-N]".
@@ -470,11 +470,13 @@ class Cell {
   // The key areas' sweeps for a part at `T_base_part`, each a scan in base (the latched poses
   // and the laser calibration), progress from first_percent to last_percent; with
   // `require_points`, kFailedPrecondition KEY_AREA_NOT_SEEN for a sweep that saw too little.
-  std::vector<localisation::ScanCloud> ScanKeyAreas(
-      OperationContext& context, const std::vector<localisation::KeyArea>& areas,
-      const Eigen::Isometry3d& T_base_part, const Eigen::Isometry3d& T_wrist_laser,
-      double speed_mm_per_s, double first_percent, double last_percent, bool require_points,
-      std::vector<KeyAreaScan>* figures);
+  std::vector<localisation::ScanCloud> ScanKeyAreas(OperationContext& context,
+                                                    const std::vector<localisation::KeyArea>& areas,
+                                                    const Eigen::Isometry3d& T_base_part,
+                                                    const Eigen::Isometry3d& T_wrist_laser,
+                                                    double speed_mm_per_s, double first_percent,
+                                                    double last_percent, bool require_points,
+                                                    std::vector<KeyAreaScan>* figures);
 
   // Waits until the robot ends motion `motion_id`; stops it when the operation is cancelled.
   // Reports `progress` as the stage "moving" (or "stopping"); a procedure that keeps its own

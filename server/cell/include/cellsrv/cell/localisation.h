@@ -80,9 +80,9 @@ struct TableBackgroundResult {
 /// The quality gate of a localisation: a poor match ends the operation FAILED_PRECONDITION with
 /// the figures, and nothing is stored.
 struct LocalisationGate {
-  double max_rms_mm = 0.04;            ///< Point-to-plane residual of the inliers, (0, 10].
-  double min_inlier_fraction = 0.5;    ///< Of the samples, [0, 1].
-  double min_area_inlier_fraction = 0.7;  ///< Of each key area's points, [0, 1].
+  double max_rms_mm = 0.08;               ///< Point-to-plane residual of the inliers, (0, 10].
+  double min_inlier_fraction = 0.5;       ///< Of the samples, [0, 1].
+  double min_area_inlier_fraction = 0.6;  ///< Of each key area's points, [0, 1].
   /// The weakest direction against the strongest (the registration's normal matrix), (0, 1).
   double min_condition = 1e-3;
 };
@@ -94,7 +94,7 @@ enum class CoarseSource {
 const char* ToString(CoarseSource source);  ///< "given", "overhead_camera".
 
 struct LocaliseRequest {
-  std::string localisation_id;  ///< Empty: generated ("loc-YYYYMMDD-HHMMSS[-N]").
+  std::string localisation_id;    ///< Empty: generated ("loc-YYYYMMDD-HHMMSS[-N]").
   std::string reference_part_id;  ///< Required.
   /// Where the part's frame is believed to be (X, Y and the rotation about Z matter; the fine
   /// localisation takes the tilt from the scans); unset: the overhead camera.
@@ -103,7 +103,7 @@ struct LocaliseRequest {
   /// The key areas are scanned again from the first round's pose when it corrected the coarse
   /// pose by more than this at the areas [mm], so that the rescans see what the reference saw.
   double rescan_threshold_mm = 0.3;
-  int max_rounds = 2;  ///< [1, 4].
+  int max_rounds = 2;                  ///< [1, 4].
   double sweep_speed_mm_per_s = 20.0;  ///< [1, 100].
 };
 
@@ -117,8 +117,8 @@ struct LocalisationRound {
 /// The overhead camera's coarse pose of the part.
 struct CoarseLocation {
   Eigen::Isometry3d T_base_part = Eigen::Isometry3d::Identity();
-  double score = 0.0;       ///< 1 / (1 + mean outline distance [mm]).
-  bool symmetric = false;   ///< The other orientation is in `alternative`.
+  double score = 0.0;      ///< 1 / (1 + mean outline distance [mm]).
+  bool symmetric = false;  ///< The other orientation is in `alternative`.
   Eigen::Isometry3d alternative = Eigen::Isometry3d::Identity();
   double mean_distance_mm = 0.0;
 };

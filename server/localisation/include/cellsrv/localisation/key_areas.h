@@ -23,8 +23,8 @@ struct KeyArea {
   std::string name;  ///< [a-z][a-z0-9-]{0,62}, unique within a reference part.
   /// The laser's pose at the middle of the sweep, in the part frame; its z is the view direction.
   Eigen::Isometry3d T_part_laser = Eigen::Isometry3d::Identity();
-  double length_mm = 16.0;   ///< Of the sweep, (0, 100].
-  double spacing_mm = 0.2;   ///< Between profiles, [0.02, 2].
+  double length_mm = 16.0;  ///< Of the sweep, (0, 100].
+  double spacing_mm = 0.2;  ///< Between profiles, [0.02, 2].
   /// Points whose range (laser z) is farther than this from the laser's stand-off at the middle
   /// are not the part's (the table below, a fixture) [mm], (0, 50].
   double depth_window_mm = 20.0;
