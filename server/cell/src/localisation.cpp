@@ -315,6 +315,7 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
   std::vector<localisation::KeyArea> areas = request.key_areas;
   if (areas.empty()) {
     std::vector<Eigen::Isometry3d> in_part;
+    in_part.reserve(first_path.size());
     for (const Eigen::Isometry3d& T : first_path) in_part.push_back(T_base_part.inverse() * T);
     try {
       areas = localisation::DefaultKeyAreas(in_part);
@@ -373,6 +374,7 @@ OperationSnapshot Cell::StartCreateReferencePart(const ReferencePartRequest& req
                          0.0, 85.0, true, &result.scans);
         context.ReportProgress("indexing the reference scans", 85.0);
         std::vector<localisation::ScanCloud> in_part;
+        in_part.reserve(scans.size());
         for (const localisation::ScanCloud& s : scans) {
           in_part.push_back(InFrame(s, T_base_part.inverse()));
         }

@@ -262,7 +262,7 @@ std::vector<KeyArea> KeyAreasFromJson(std::string_view json) {
       *field = e[key].asDouble();
     }
     if (const std::string why = ValidateKeyArea(a); !why.empty()) {
-      throw std::invalid_argument(where + ": " + why);
+      throw std::invalid_argument(fmt::format("{}: {}", where, why));
     }
     if (!names.insert(a.name).second) {
       throw std::invalid_argument(fmt::format("{}: the name \"{}\" is repeated", where, a.name));
