@@ -1465,6 +1465,7 @@ class CellClient:
         request = localisation_service_pb2.GetLocalisationRequest(name=localisation_name(name))
         return self._localisation.GetLocalisation(request, timeout=self.timeout_s).localisation
 
+    @_translate_errors
     def delete_localisation(self, name: str) -> None:
         """Deletes the localisation record ``name``; FAILED_PRECONDITION for one a run was
         moved by."""
