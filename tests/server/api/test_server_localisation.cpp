@@ -337,6 +337,7 @@ TEST_F(LocalisationDefaultErrorsTest, PlacementsConvergeAndTaughtPointsLandOnThe
   const std::vector<std::size_t> taught = {2, path_.size() / 2, path_.size() - 3};
   int unreachable = 0;
   int refused = 0;
+  int looks_out_of_reach = 0;
   std::uint64_t seed = 2000;
   for (int n = 0; n < kPlacements; ++n) {
     Eigen::Isometry3d truth;
@@ -361,7 +362,16 @@ TEST_F(LocalisationDefaultErrorsTest, PlacementsConvergeAndTaughtPointsLandOnThe
       const Eigen::Isometry3d T_base_laser =
           teaching::LaserPoseFor(T.translation(), T.linear().col(0), -T.linear().col(2),
                                  model_.model.sample_point_mm, model_.model.sample_orientation_rad);
-      const ScanSample s = LookFrom(T_base_laser, T_wrist_laser_);
+      // A look the arm cannot reach (the laser beyond the edge, away from the robot) is left
+      // out and counted.
+      ScanSample s;
+      try {
+        s = LookFrom(T_base_laser, T_wrist_laser_);
+      } catch (const std::exception& e) {
+        ASSERT_NE(std::string(e.what()).find("out of reach"), std::string::npos) << e.what();
+        ++looks_out_of_reach;
+        continue;
+      }
       ASSERT_TRUE(s.pose.has_value());
       const teaching::EdgeLocateResult located = teaching::LocateEdge(model_.model, s.profile);
       const teaching::EdgeCandidate* c =
@@ -378,9 +388,9 @@ TEST_F(LocalisationDefaultErrorsTest, PlacementsConvergeAndTaughtPointsLandOnThe
   std::printf(
       "[figure] default errors, %d placements (and %d out of the arm's reach): %d matched, %d "
       "refused by the gate; taught points moved by the found pose lie %.4f mm RMS, %.4f mm at "
-      "worst from where the laser sees them on the moved part (%d looks)\n",
+      "worst from where the laser sees them on the moved part (%d looks, %d out of reach)\n",
       kPlacements, unreachable, kPlacements - refused, refused,
-      std::sqrt(sum2 / std::max(1, looks)), worst_mm, looks);
+      std::sqrt(sum2 / std::max(1, looks)), worst_mm, looks, looks_out_of_reach);
   // The bars are every placement matched and 0.05 mm; not met yet
   // (docs/localisation.md). These bounds hold what the cell does now.
   EXPECT_LE(refused, kPlacements / 2);
