@@ -683,10 +683,14 @@ Cell::Attempt Cell::LocaliseFrom(OperationContext& context, const LocaliseReques
     if (!r.registration.converged &&
         (last_round || !r.registration.T_reference_moving.matrix().allFinite() ||
          r.registration.iterations == 0)) {
+      const Eigen::Vector3d x = start.linear().col(0);
       throw Error(ErrorCode::kFailedPrecondition, "LOCALISATION_FAILED",
                   fmt::format("the key areas' scans do not register on referenceParts/{} (round "
-                              "{}): {}; nothing was stored",
-                              reference.stored.id, round + 1, r.registration.failure_message));
+                              "{}): {} (from the coarse pose x {:.2f} y {:.2f} mm, yaw {:.2f} "
+                              "deg); nothing was stored",
+                              reference.stored.id, round + 1, r.registration.failure_message,
+                              start.translation().x(), start.translation().y(),
+                              RadToDeg(std::atan2(x.y(), x.x()))));
     }
     const Eigen::Isometry3d found = r.registration.T_reference_moving.inverse();
     for (const localisation::KeyArea& a : areas) {

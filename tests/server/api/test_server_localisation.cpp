@@ -542,7 +542,11 @@ TEST_F(LocalisationOverheadTest, PlacementsFromTheOverheadCamera) {
       ASSERT_EQ(op.error().code(), grpc::StatusCode::FAILED_PRECONDITION) << op.error().message();
       const std::string& m = op.error().message();
       const std::size_t at = m.find("(from the coarse pose ");
-      ASSERT_NE(at, std::string::npos) << m;
+      EXPECT_NE(at, std::string::npos) << m;
+      if (at == std::string::npos) {
+        ++refused;
+        continue;
+      }
       double x = 0.0;
       double y = 0.0;
       double yaw_deg = 0.0;
