@@ -311,6 +311,152 @@ ALTER TABLE runs ADD COLUMN localisation_id TEXT REFERENCES localisations (id);
 CREATE INDEX runs_by_localisation ON runs (localisation_id);
 )sql";
 
+// Runs for path execution. A run now executes either a stored path (path_id) or a path given in
+// the request (given_path_label and given_poses, e.g. from a CAD model), in a motion mode, with a
+// tool pose from the tool calibration or from the drawing, at a commanded speed; it records the
+// scanner profiles it used, how long the cell took, more statistics of the tracking error, and
+// the speed and profile of every sample.
+//
+// SQLite cannot add CHECKs or make path_id nullable in place, so `runs` is rebuilt (SQLite's
+// table-rebuild procedure) and every row is copied and converted. The migration runs in the
+// runner's transaction with foreign_keys=ON, which cannot be switched off there; the order below
+// keeps that safe: with foreign keys on, DROP TABLE runs first deletes every run, which would
+// cascade to run_calibrations, so the calibration links are set aside in a plain table, their
+// table is dropped before runs and recreated (with the same definition) after the rename.
+// Runs stored before this migration read back as a blended run with the tool calibration's
+// source and an identity tool pose, speed 0 (unknown), no profiles, no cell time, path length 0,
+// and per-sample speeds and profile sequences of 0; their percentiles and covered length are
+// computed from their samples here (this needs the sample_s and sample_error functions, which
+// Database::Open registers before migrating).
+constexpr const char* kSchemaV5 = R"sql(
+CREATE TABLE runs_new (
+  id TEXT PRIMARY KEY NOT NULL,
+  -- The stored path executed; NULL when the path was given in the request (e.g. from a CAD
+  -- model).
+  path_id TEXT REFERENCES paths (id),
+  -- What a given path is (its source, e.g. the CAD file and feature); '' for a stored path.
+  given_path_label TEXT NOT NULL DEFAULT '',
+  -- The given path's poses T_base_feature, packed like path_pose_chunks.data (56 bytes a pose,
+  -- see pose_codec.h); NULL for a stored path.
+  given_poses BLOB CHECK (given_poses IS NULL OR (typeof(given_poses) = 'blob'
+    AND length(given_poses) > 0 AND length(given_poses) % 56 = 0)),
+  -- The localisation whose pose the path was moved by; NULL for a given part pose (and for runs
+  -- stored before schema version 4).
+  localisation_id TEXT REFERENCES localisations (id),
+  -- T_base_part: the part pose the path was moved by.
+  part_x_mm REAL NOT NULL, part_y_mm REAL NOT NULL, part_z_mm REAL NOT NULL,
+  part_qw REAL NOT NULL, part_qx REAL NOT NULL, part_qy REAL NOT NULL, part_qz REAL NOT NULL,
+  -- How the robot moved through the poses: blended continuous motion or stop at every pose.
+  mode TEXT NOT NULL CHECK (mode IN ('blended', 'point_to_point')),
+  -- Where T_wrist_tool came from: the tool calibration (named in run_calibrations) or the tool's
+  -- drawing.
+  tool_source TEXT NOT NULL CHECK (tool_source IN ('calibration', 'drawing')),
+  -- T_wrist_tool: the tool pose used.
+  tool_x_mm REAL NOT NULL, tool_y_mm REAL NOT NULL, tool_z_mm REAL NOT NULL,
+  tool_qw REAL NOT NULL, tool_qx REAL NOT NULL, tool_qy REAL NOT NULL, tool_qz REAL NOT NULL,
+  -- The commanded tool speed along the path; 0 means unknown (runs stored before this column).
+  speed_mm_per_s REAL NOT NULL CHECK (speed_mm_per_s >= 0),
+  status TEXT NOT NULL CHECK (status IN ('succeeded', 'failed', 'cancelled')),
+  status_message TEXT NOT NULL,
+  produced_by TEXT NOT NULL,
+  create_time_us INTEGER NOT NULL,
+  -- Length of the poses executed (after moving by the part pose).
+  path_length_mm REAL NOT NULL DEFAULT 0 CHECK (path_length_mm >= 0),
+  -- The sequence numbers of the run's first and last scanner profiles; 0 and 0 when none.
+  first_profile_sequence INTEGER NOT NULL DEFAULT 0 CHECK (first_profile_sequence >= 0),
+  last_profile_sequence INTEGER NOT NULL DEFAULT 0
+    CHECK (last_profile_sequence >= first_profile_sequence),
+  -- Seconds of cell time the run took.
+  cell_time_s REAL NOT NULL DEFAULT 0 CHECK (cell_time_s >= 0),
+  -- Summary of the tracking-error series; the statistics are NULL without samples. The
+  -- percentiles are of |error_mm| by the nearest-rank method.
+  sample_count INTEGER NOT NULL CHECK (sample_count >= 0),
+  mean_abs_error_mm REAL,
+  rms_error_mm REAL,
+  max_abs_error_mm REAL,
+  p50_abs_error_mm REAL,
+  p95_abs_error_mm REAL,
+  -- max(s_mm) - min(s_mm) of the samples; 0 without samples.
+  covered_length_mm REAL NOT NULL DEFAULT 0 CHECK (covered_length_mm >= 0),
+  -- Packed (s_mm, error_mm) samples, see pose_codec.h.
+  tracking_error BLOB NOT NULL CHECK (length(tracking_error) = 16 * sample_count),
+  -- speed_mm_per_s of each sample, packed little-endian doubles (8 bytes a sample).
+  tracking_speeds BLOB NOT NULL CHECK (typeof(tracking_speeds) = 'blob'
+    AND length(tracking_speeds) = 8 * sample_count),
+  -- The scanner profile sequence of each sample, packed little-endian int64 (8 bytes a sample).
+  tracking_sequences BLOB NOT NULL CHECK (typeof(tracking_sequences) = 'blob'
+    AND length(tracking_sequences) = 8 * sample_count),
+  -- Exactly one of a stored path and a given one, and given poses exactly for a given path.
+  CHECK ((path_id IS NOT NULL) <> (given_path_label <> '')),
+  CHECK ((path_id IS NULL) = (given_poses IS NOT NULL))
+);
+
+INSERT INTO runs_new (id, path_id, given_path_label, given_poses, localisation_id, part_x_mm,
+    part_y_mm, part_z_mm, part_qw, part_qx, part_qy, part_qz, mode, tool_source, tool_x_mm,
+    tool_y_mm, tool_z_mm, tool_qw, tool_qx, tool_qy, tool_qz, speed_mm_per_s, status,
+    status_message, produced_by, create_time_us, path_length_mm, first_profile_sequence,
+    last_profile_sequence, cell_time_s, sample_count, mean_abs_error_mm, rms_error_mm,
+    max_abs_error_mm, p50_abs_error_mm, p95_abs_error_mm, covered_length_mm, tracking_error,
+    tracking_speeds, tracking_sequences)
+  SELECT id, path_id, '', NULL, localisation_id, part_x_mm, part_y_mm, part_z_mm, part_qw,
+         part_qx, part_qy, part_qz, 'blended', 'calibration', 0, 0, 0, 1, 0, 0, 0, 0, status,
+         status_message, produced_by, create_time_us, 0, 0, 0, 0, sample_count,
+         mean_abs_error_mm, rms_error_mm, max_abs_error_mm, NULL, NULL, 0, tracking_error,
+         zeroblob(8 * sample_count), zeroblob(8 * sample_count)
+  FROM runs;
+
+-- The old rows' percentiles and covered length, from their samples ranked by |error_mm|.
+CREATE TABLE run_samples_v4 AS
+  WITH RECURSIVE slot (i) AS (
+    SELECT 0 WHERE (SELECT max(sample_count) FROM runs) > 0
+    UNION ALL
+    SELECT i + 1 FROM slot WHERE i + 1 < (SELECT max(sample_count) FROM runs))
+  SELECT r.id AS run_id, sample_s(r.tracking_error, slot.i) AS s_mm,
+         abs(sample_error(r.tracking_error, slot.i)) AS abs_error_mm,
+         row_number() OVER (PARTITION BY r.id
+                            ORDER BY abs(sample_error(r.tracking_error, slot.i))) AS error_rank
+  FROM runs AS r JOIN slot ON slot.i < r.sample_count;
+UPDATE runs_new SET
+  p50_abs_error_mm = (SELECT abs_error_mm FROM run_samples_v4
+                      WHERE run_id = runs_new.id AND error_rank = (sample_count + 1) / 2),
+  p95_abs_error_mm = (SELECT abs_error_mm FROM run_samples_v4
+                      WHERE run_id = runs_new.id AND error_rank = (95 * sample_count + 99) / 100),
+  covered_length_mm = (SELECT max(s_mm) - min(s_mm) FROM run_samples_v4
+                       WHERE run_id = runs_new.id)
+WHERE sample_count > 0;
+DROP TABLE run_samples_v4;
+
+-- The calibration links, set aside while runs is replaced (see above).
+CREATE TABLE run_calibrations_v4 AS SELECT run_id, calibration_id FROM run_calibrations;
+DROP VIEW run_tracking_error;
+DROP TABLE run_calibrations;
+DROP TABLE runs;
+ALTER TABLE runs_new RENAME TO runs;
+CREATE INDEX runs_by_time ON runs (create_time_us, id);
+CREATE INDEX runs_by_path_time ON runs (path_id, create_time_us, id);
+CREATE INDEX runs_by_localisation ON runs (localisation_id);
+
+CREATE TABLE run_calibrations (
+  run_id TEXT NOT NULL REFERENCES runs (id) ON DELETE CASCADE,
+  calibration_id TEXT NOT NULL REFERENCES calibrations (id),
+  PRIMARY KEY (run_id, calibration_id)
+) WITHOUT ROWID;
+CREATE INDEX run_calibrations_by_calibration ON run_calibrations (calibration_id);
+INSERT INTO run_calibrations (run_id, calibration_id)
+  SELECT run_id, calibration_id FROM run_calibrations_v4;
+DROP TABLE run_calibrations_v4;
+
+CREATE VIEW run_tracking_error (run_id, sample_index, s_mm, error_mm, speed_mm_per_s,
+                                profile_sequence) AS
+  WITH RECURSIVE slot (i) AS (
+    SELECT 0 WHERE (SELECT max(sample_count) FROM runs) > 0
+    UNION ALL
+    SELECT i + 1 FROM slot WHERE i + 1 < (SELECT max(sample_count) FROM runs))
+  SELECT r.id, slot.i, sample_s(r.tracking_error, slot.i), sample_error(r.tracking_error, slot.i),
+         sample_speed(r.tracking_speeds, slot.i), sample_sequence(r.tracking_sequences, slot.i)
+  FROM runs AS r JOIN slot ON slot.i < r.sample_count;
+)sql";
+
 constexpr Migration kMigrations[] = {
     {1, "tables for calibrations, edge models, reference parts, paths, runs, audit log", kSchemaV1},
     {2, "views path_poses and run_tracking_error over the packed data", kSchemaV2},
@@ -319,6 +465,10 @@ constexpr Migration kMigrations[] = {
      "part localisation: reference part frames and silhouettes, localisations, table "
      "backgrounds, runs.localisation_id",
      kSchemaV4},
+    {5,
+     "runs for path execution: given paths, mode, tool, speed, profiles, percentiles and the "
+     "speed and profile of every sample",
+     kSchemaV5},
 };
 
 int ReadUserVersion(SQLite::Database& db) { return db.execAndGet("PRAGMA user_version").getInt(); }

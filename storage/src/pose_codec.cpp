@@ -38,24 +38,36 @@ double LoadDouble(const std::uint8_t* in) {
   return std::bit_cast<double>(LittleEndian(bits));
 }
 
-// One SQL function per component; the component's offset and the record size travel as the
-// function's user data.
+std::int64_t LoadInt64(const std::uint8_t* in) {
+  std::uint64_t bits;
+  std::memcpy(&bits, in, sizeof(bits));
+  return std::bit_cast<std::int64_t>(LittleEndian(bits));
+}
+
+// What a component is stored as.
+enum class ComponentType { kDouble, kInt64 };
+
+// One SQL function per component; the component's offset, the record size and the stored type
+// travel as the function's user data.
 struct PackedComponent {
   const char* name;
   std::size_t record_bytes;
   std::size_t offset;
+  ComponentType type;
 };
 
 constexpr PackedComponent kPackedComponents[] = {
-    {"pose_x", kPackedPoseBytes, 0 * sizeof(double)},
-    {"pose_y", kPackedPoseBytes, 1 * sizeof(double)},
-    {"pose_z", kPackedPoseBytes, 2 * sizeof(double)},
-    {"pose_qw", kPackedPoseBytes, 3 * sizeof(double)},
-    {"pose_qx", kPackedPoseBytes, 4 * sizeof(double)},
-    {"pose_qy", kPackedPoseBytes, 5 * sizeof(double)},
-    {"pose_qz", kPackedPoseBytes, 6 * sizeof(double)},
-    {"sample_s", kPackedSampleBytes, 0 * sizeof(double)},
-    {"sample_error", kPackedSampleBytes, 1 * sizeof(double)},
+    {"pose_x", kPackedPoseBytes, 0 * sizeof(double), ComponentType::kDouble},
+    {"pose_y", kPackedPoseBytes, 1 * sizeof(double), ComponentType::kDouble},
+    {"pose_z", kPackedPoseBytes, 2 * sizeof(double), ComponentType::kDouble},
+    {"pose_qw", kPackedPoseBytes, 3 * sizeof(double), ComponentType::kDouble},
+    {"pose_qx", kPackedPoseBytes, 4 * sizeof(double), ComponentType::kDouble},
+    {"pose_qy", kPackedPoseBytes, 5 * sizeof(double), ComponentType::kDouble},
+    {"pose_qz", kPackedPoseBytes, 6 * sizeof(double), ComponentType::kDouble},
+    {"sample_s", kPackedSampleBytes, 0 * sizeof(double), ComponentType::kDouble},
+    {"sample_error", kPackedSampleBytes, 1 * sizeof(double), ComponentType::kDouble},
+    {"sample_speed", kPackedSpeedBytes, 0, ComponentType::kDouble},
+    {"sample_sequence", kPackedSequenceBytes, 0, ComponentType::kInt64},
 };
 
 void PackedComponentFunction(sqlite3_context* context, int /*argc*/, sqlite3_value** argv) {
@@ -79,9 +91,13 @@ void PackedComponentFunction(sqlite3_context* context, int /*argc*/, sqlite3_val
     sqlite3_result_error(context, "record index out of range", -1);
     return;
   }
-  sqlite3_result_double(
-      context, LoadDouble(data + static_cast<std::size_t>(index) * component->record_bytes +
-                          component->offset));
+  const std::uint8_t* value =
+      data + static_cast<std::size_t>(index) * component->record_bytes + component->offset;
+  if (component->type == ComponentType::kInt64) {
+    sqlite3_result_int64(context, LoadInt64(value));
+  } else {
+    sqlite3_result_double(context, LoadDouble(value));
+  }
 }
 
 }  // namespace
@@ -120,6 +136,21 @@ void DecodeDoubles(const std::uint8_t* in, std::span<double> out) {
   for (double& value : out) {
     value = LoadDouble(in);
     in += sizeof(double);
+  }
+}
+
+void EncodeInt64s(std::span<const std::int64_t> values, std::uint8_t* out) {
+  for (std::int64_t value : values) {
+    const std::uint64_t bits = LittleEndian(std::bit_cast<std::uint64_t>(value));
+    std::memcpy(out, &bits, sizeof(bits));
+    out += sizeof(bits);
+  }
+}
+
+void DecodeInt64s(const std::uint8_t* in, std::span<std::int64_t> out) {
+  for (std::int64_t& value : out) {
+    value = LoadInt64(in);
+    in += sizeof(value);
   }
 }
 

@@ -2,9 +2,14 @@
 
 #include <SQLiteCpp/Database.h>
 
+#include <bit>
+#include <cstdint>
 #include <filesystem>
 #include <fstream>
+#include <initializer_list>
+#include <optional>
 #include <stdexcept>
+#include <vector>
 
 #include <fmt/format.h>
 #include <gmock/gmock.h>
@@ -44,7 +49,7 @@ TEST(StorageDatabaseTest, InMemoryDatabaseIsMigrated) {
   auto db = Database::Open(":memory:");
   EXPECT_EQ(db->path(), ":memory:");
   EXPECT_EQ(db->schema_version(), Database::supported_schema_version());
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3, 4));
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3, 4, 5));
   EXPECT_EQ(QueryInt(*db, "SELECT foreign_keys FROM pragma_foreign_keys"), 1);
   EXPECT_EQ(db->IntegrityCheck(), "ok");
 }
@@ -65,14 +70,14 @@ TEST(StorageDatabaseTest, MigratesAnEmptyFileOnceAndReopensWithoutMigrating) {
   const std::string file = dir.File("cell.db");
   {
     auto db = Database::Open(file);
-    EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3, 4));
-    EXPECT_EQ(db->schema_version(), 4);
+    EXPECT_THAT(db->applied_migrations(), ElementsAre(1, 2, 3, 4, 5));
+    EXPECT_EQ(db->schema_version(), 5);
     EdgeModelRepository(*db).Create(MakeEdgeModel("edge-1"));
   }
   for (int reopen = 0; reopen < 2; ++reopen) {
     auto db = Database::Open(file);
     EXPECT_TRUE(db->applied_migrations().empty());
-    EXPECT_EQ(db->schema_version(), 4);
+    EXPECT_EQ(db->schema_version(), 5);
     // Re-running migration 1 would have failed (tables exist) or wiped data; the data is there.
     EXPECT_EQ(EdgeModelRepository(*db).Get("edge-1").display_name, "Edge edge-1");
   }
@@ -87,8 +92,8 @@ TEST(StorageDatabaseTest, UpgradeAppliesOnlyTheMissingMigrations) {
     EXPECT_THAT(internal::ApplyMigrations(raw, file, all.first(1)), ElementsAre(1));
   }
   auto db = Database::Open(file);
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(2, 3, 4));
-  EXPECT_EQ(db->schema_version(), 4);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(2, 3, 4, 5));
+  EXPECT_EQ(db->schema_version(), 5);
 }
 
 TEST(StorageDatabaseTest, Version2FileMigratesAndItsCalibrationsReadBackWithAnEmptyReport) {
@@ -107,8 +112,8 @@ TEST(StorageDatabaseTest, Version2FileMigratesAndItsCalibrationsReadBackWithAnEm
         "INSERT INTO active_calibrations (kind, calibration_id) VALUES ('laser', 'laser-old');");
   }
   auto db = Database::Open(file);
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(3, 4));
-  EXPECT_EQ(db->schema_version(), 4);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(3, 4, 5));
+  EXPECT_EQ(db->schema_version(), 5);
   EXPECT_EQ(db->IntegrityCheck(), "ok");
   EXPECT_TRUE(db->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
 
@@ -188,8 +193,8 @@ TEST(StorageDatabaseTest, Version3FileMigratesAndKeepsItsRows) {
         "INSERT INTO run_calibrations VALUES ('run-old', 'laser-old');");
   }
   auto db = Database::Open(file);
-  EXPECT_THAT(db->applied_migrations(), ElementsAre(4));
-  EXPECT_EQ(db->schema_version(), 4);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(4, 5));
+  EXPECT_EQ(db->schema_version(), 5);
   EXPECT_EQ(db->IntegrityCheck(), "ok");
   EXPECT_TRUE(db->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
 
@@ -240,6 +245,185 @@ TEST(StorageDatabaseTest, Version3FileMigratesAndKeepsItsRows) {
   EXPECT_EQ(db->IntegrityCheck(), "ok");
 }
 
+// Little-endian doubles as an SQL blob literal, X'...'.
+std::string PackedDoublesLiteral(std::initializer_list<double> values) {
+  static_assert(std::endian::native == std::endian::little, "the test writes host doubles");
+  std::string literal = "X'";
+  for (double value : values) {
+    const auto bits = std::bit_cast<std::uint64_t>(value);
+    for (int byte = 0; byte < 8; ++byte) {
+      literal += fmt::format("{:02x}", (bits >> (8 * byte)) & 0xff);
+    }
+  }
+  return literal + "'";
+}
+
+TEST(StorageDatabaseTest, Version4FileMigratesItsRunsLosslessly) {
+  ScratchDir dir("upgrade-v4");
+  const std::string file = dir.File("cell.db");
+  // The old run's series: (s_mm, error_mm) with |error| 0.02, 0.04 and 1/99.
+  const std::vector<TrackingErrorSample> old_samples = {
+      {10.0, 0.02}, {10.5, -0.04}, {12.25, 1.0 / 3.0 / 33.0}};
+  {
+    // A file as a version-4 build left it: a stored path, a localisation, a tool calibration,
+    // and a run with 3 samples linked to the calibration and moved by the localisation.
+    SQLite::Database raw(file, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+    raw.exec("PRAGMA foreign_keys = ON");
+    EXPECT_THAT(internal::ApplyMigrations(raw, file, internal::SchemaMigrations().first(4)),
+                ElementsAre(1, 2, 3, 4));
+    const std::string identity_pose =
+        "X'000000000000000000000000000000000000000000000000000000000000f03f"
+        "000000000000000000000000000000000000000000000000'";
+    raw.exec(
+        "INSERT INTO calibrations (id, kind, display_name, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
+        "rms_residual_mm, inliers, iterations, converged, produced_by, create_time_us) "
+        "VALUES ('tool-old', 'tool', 'Old tool', 0.5, 1.5, 180, 1, 0, 0, 0, 0.03, 300, 9, 1, "
+        "'operations/calibrate-tool-1', 1000);"
+        "INSERT INTO active_calibrations (kind, calibration_id) VALUES ('tool', 'tool-old');"
+        "INSERT INTO edge_models (id, display_name, parameters_json, sample_profile, produced_by, "
+        "create_time_us) VALUES ('edge-old', 'Old edge', '{}', X'0102', 'operations/learn', 1100);"
+        "INSERT INTO reference_parts (id, display_name, key_areas_json, reference_scans, "
+        "template_png, produced_by, create_time_us) VALUES ('bracket-old', 'Old bracket', '[]', "
+        "X'2a', X'', 'operations/teach-part', 1200);"
+        "INSERT INTO localisations (id, reference_part_id, x_mm, y_mm, z_mm, qw, qx, qy, qz, "
+        "coarse_x_mm, coarse_y_mm, coarse_z_mm, coarse_qw, coarse_qx, coarse_qy, coarse_qz, "
+        "coarse_source, rms_mm, inlier_fraction, iterations, converged, degenerate, condition, "
+        "translation_correction_mm, rotation_correction_rad, coarse_score, coarse_symmetric, "
+        "scans, produced_by, create_time_us) VALUES ('loc-old', 'bracket-old', 800, -120.5, "
+        "3.25, 1, 0, 0, 0, 801, -120, 3, 1, 0, 0, 0, 'given', 0.02, 0.9, 12, 1, 0, 0.1, 1.2, "
+        "0.01, 0, 0, X'', 'operations/localise', 1300);" +
+        fmt::format(
+            "INSERT INTO paths (id, display_name, kind, edge_model_id, reference_part_id, "
+            "produced_by, create_time_us, pose_count, length_mm, bbox_min_x_mm, bbox_min_y_mm, "
+            "bbox_min_z_mm, bbox_max_x_mm, bbox_max_y_mm, bbox_max_z_mm, poses_per_chunk) "
+            "VALUES ('seam-old', '', 'fine', 'edge-old', 'bracket-old', 'operations/teach', "
+            "1400, 1, 0, 0, 0, 0, 0, 0, 0, 512);"
+            "INSERT INTO path_pose_chunks VALUES ('seam-old', 0, 0, 1, {});",
+            identity_pose) +
+        fmt::format(
+            "INSERT INTO runs (id, path_id, part_x_mm, part_y_mm, part_z_mm, part_qw, part_qx, "
+            "part_qy, part_qz, status, status_message, produced_by, create_time_us, "
+            "sample_count, mean_abs_error_mm, rms_error_mm, max_abs_error_mm, tracking_error, "
+            "localisation_id) VALUES ('run-old', 'seam-old', 800, -120.5, 3.25, 1, 0, 0, 0, "
+            "'failed', 'lost the seam', 'operations/execute', 1500, 3, 0.025, 0.027, 0.04, {}, "
+            "'loc-old'), "
+            "('run-empty', 'seam-old', 0, 0, 0, 1, 0, 0, 0, 'cancelled', '', "
+            "'operations/execute', 1600, 0, NULL, NULL, NULL, X'', NULL);"
+            "INSERT INTO run_calibrations VALUES ('run-old', 'tool-old'), "
+            "('run-empty', 'tool-old');",
+            PackedDoublesLiteral({old_samples[0].s_mm, old_samples[0].error_mm, old_samples[1].s_mm,
+                                  old_samples[1].error_mm, old_samples[2].s_mm,
+                                  old_samples[2].error_mm})));
+  }
+  auto db = Database::Open(file);
+  EXPECT_THAT(db->applied_migrations(), ElementsAre(5));
+  EXPECT_EQ(db->schema_version(), 5);
+  EXPECT_EQ(db->IntegrityCheck(), "ok");
+  EXPECT_TRUE(db->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
+  // Nothing of the rebuild is left behind, and the indexes are back.
+  EXPECT_EQ(QueryInt(*db,
+                     "SELECT count(*) FROM sqlite_schema WHERE name IN ('runs_new', "
+                     "'run_calibrations_v4', 'run_samples_v4')"),
+            0);
+  EXPECT_EQ(QueryInt(*db,
+                     "SELECT count(*) FROM sqlite_schema WHERE type = 'index' AND name IN "
+                     "('runs_by_time', 'runs_by_path_time', 'runs_by_localisation', "
+                     "'run_calibrations_by_calibration')"),
+            4);
+  // run_calibrations still references runs, and deleting a run still takes its links.
+  EXPECT_EQ(QueryText(*db,
+                      "SELECT \"table\" FROM pragma_foreign_key_list('run_calibrations') "
+                      "WHERE \"from\" = 'run_id'"),
+            "runs");
+
+  // The old rows, as they were, with the new fields at their documented defaults.
+  RunRepository runs(*db);
+  const storage::Run old_run = runs.Get("run-old");
+  EXPECT_EQ(old_run.path_id, "seam-old");
+  EXPECT_EQ(old_run.given_path_label, "");
+  EXPECT_EQ(old_run.localisation_id, std::optional<std::string>("loc-old"));
+  EXPECT_EQ(old_run.T_base_part.position_mm, Eigen::Vector3d(800.0, -120.5, 3.25));
+  EXPECT_EQ(old_run.mode, RunMode::kBlended);
+  EXPECT_EQ(old_run.tool_source, ToolSource::kCalibration);
+  EXPECT_TRUE(testing::BitEqual(old_run.T_wrist_tool, Pose{}));
+  EXPECT_EQ(old_run.speed_mm_per_s, 0.0);
+  EXPECT_THAT(old_run.calibration_ids, ElementsAre("tool-old"));
+  EXPECT_EQ(old_run.status, RunStatus::kFailed);
+  EXPECT_EQ(old_run.status_message, "lost the seam");
+  EXPECT_EQ(old_run.produced_by, "operations/execute");
+  EXPECT_EQ(old_run.create_time_us, 1500);
+  EXPECT_EQ(old_run.path_length_mm, 0.0);
+  EXPECT_EQ(old_run.first_profile_sequence, 0u);
+  EXPECT_EQ(old_run.last_profile_sequence, 0u);
+  EXPECT_EQ(old_run.cell_time_s, 0.0);
+  const TrackingErrorSummary& summary = old_run.tracking_error;
+  EXPECT_EQ(summary.sample_count, 3);
+  EXPECT_EQ(summary.mean_abs_error_mm, 0.025);  // As stored, not recomputed.
+  EXPECT_EQ(summary.rms_error_mm, 0.027);
+  EXPECT_EQ(summary.max_abs_error_mm, 0.04);
+  // Computed from the samples by the migration, as Create would: |error| sorted 1/99, 0.02,
+  // 0.04, so p50 is the 2nd and p95 the 3rd; s from 10 to 12.25.
+  EXPECT_EQ(summary.p50_abs_error_mm, 0.02);
+  EXPECT_EQ(summary.p95_abs_error_mm, 0.04);
+  EXPECT_EQ(summary.covered_length_mm, 2.25);
+  // The series bit for bit, with speeds and profile sequences of 0.
+  const std::vector<TrackingErrorSample> series = runs.LoadTrackingError("run-old");
+  ASSERT_EQ(series.size(), 3u);
+  for (std::size_t i = 0; i < series.size(); ++i) {
+    EXPECT_EQ(std::bit_cast<std::uint64_t>(series[i].s_mm),
+              std::bit_cast<std::uint64_t>(old_samples[i].s_mm));
+    EXPECT_EQ(std::bit_cast<std::uint64_t>(series[i].error_mm),
+              std::bit_cast<std::uint64_t>(old_samples[i].error_mm));
+    EXPECT_EQ(std::bit_cast<std::uint64_t>(series[i].speed_mm_per_s), 0u);
+    EXPECT_EQ(series[i].profile_sequence, 0);
+  }
+  EXPECT_TRUE(runs.LoadGivenPoses("run-old").empty());
+  const QueryResult view = db->Query(
+      "SELECT run_id, sample_index, s_mm, error_mm, speed_mm_per_s, profile_sequence "
+      "FROM run_tracking_error ORDER BY run_id, sample_index");
+  ASSERT_EQ(view.rows.size(), 3u);
+  EXPECT_EQ(std::get<std::string>(view.rows[1][0]), "run-old");
+  EXPECT_EQ(std::get<std::int64_t>(view.rows[1][1]), 1);
+  EXPECT_EQ(std::get<double>(view.rows[1][2]), 10.5);
+  EXPECT_EQ(std::get<double>(view.rows[1][3]), -0.04);
+  EXPECT_EQ(std::get<double>(view.rows[1][4]), 0.0);
+  EXPECT_EQ(std::get<std::int64_t>(view.rows[1][5]), 0);
+  const storage::Run empty = runs.Get("run-empty");
+  EXPECT_EQ(empty.status, RunStatus::kCancelled);
+  EXPECT_FALSE(empty.localisation_id.has_value());
+  EXPECT_EQ(empty.tracking_error.sample_count, 0);
+  EXPECT_FALSE(empty.tracking_error.p50_abs_error_mm.has_value());
+  EXPECT_FALSE(empty.tracking_error.p95_abs_error_mm.has_value());
+  EXPECT_EQ(empty.tracking_error.covered_length_mm, 0.0);
+  EXPECT_TRUE(runs.LoadTrackingError("run-empty").empty());
+
+  // The old runs still keep what they refer to, and go with their links.
+  EXPECT_THROW(PathRepository(*db).Delete("seam-old"), FailedPreconditionError);
+  EXPECT_THROW(LocalisationRepository(*db).Delete("loc-old"), FailedPreconditionError);
+  // The migrated file takes a run of a given path.
+  storage::Run given;
+  given.id = "run-new";
+  given.given_path_label = "bracket.step, edge 3";
+  given.localisation_id = "loc-old";
+  given.speed_mm_per_s = 20.0;
+  given.calibration_ids = {"tool-old"};
+  given.produced_by = "operations/execute-2";
+  const std::vector<Pose> poses(2);
+  runs.Create(given, std::vector<TrackingErrorSample>{{0.0, 0.01, 19.5, 7}}, poses);
+  EXPECT_EQ(runs.LoadGivenPoses("run-new").size(), 2u);
+  EXPECT_EQ(runs.List({}, std::nullopt, std::string("loc-old")).items.size(), 2u);
+  runs.Delete("run-old");
+  runs.Delete("run-new");
+  EXPECT_EQ(QueryInt(*db, "SELECT count(*) FROM run_calibrations"), 1);  // run-empty's.
+  LocalisationRepository(*db).Delete("loc-old");
+  EXPECT_THROW(PathRepository(*db).Delete("seam-old"), FailedPreconditionError);  // run-empty.
+  runs.Delete("run-empty");
+  EXPECT_EQ(QueryInt(*db, "SELECT count(*) FROM run_calibrations"), 0);
+  PathRepository(*db).Delete("seam-old");
+  EXPECT_TRUE(db->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
+  EXPECT_EQ(db->IntegrityCheck(), "ok");
+}
+
 TEST(StorageDatabaseTest, FailedMigrationRollsBackAndKeepsTheVersion) {
   ScratchDir dir("failed-migration");
   const std::string file = dir.File("cell.db");
@@ -263,11 +447,11 @@ TEST(StorageDatabaseTest, RefusesAFileFromANewerSchema) {
     FAIL() << "expected SchemaVersionError";
   } catch (const SchemaVersionError& e) {
     EXPECT_EQ(e.file_version(), 99);
-    EXPECT_EQ(e.supported_version(), 4);
+    EXPECT_EQ(e.supported_version(), 5);
     EXPECT_EQ(e.resource_name(), file);
     EXPECT_THAT(e.what(), HasSubstr(file));
     EXPECT_THAT(e.what(), HasSubstr("schema version 99"));
-    EXPECT_THAT(e.what(), HasSubstr("newer than version 4"));
+    EXPECT_THAT(e.what(), HasSubstr("newer than version 5"));
   }
   // Refusing did not touch the file.
   SQLite::Database raw(file);

@@ -4,8 +4,10 @@
 #include <bit>
 #include <functional>
 #include <limits>
+#include <optional>
 #include <random>
 #include <set>
+#include <span>
 
 #include <fmt/format.h>
 #include <gmock/gmock.h>
@@ -847,6 +849,486 @@ TEST_F(StorageRunsTest, RunListFiltersByPathAndDelete) {
   EXPECT_TRUE(db_->Query("SELECT 1 FROM run_calibrations WHERE run_id = 'run-1'").rows.empty());
 }
 
+// A localisation for runs to name: a reference part and one fine localisation of it.
+void CreateLocalisationFor(ReferencePartRepository& parts, LocalisationRepository& localisations,
+                           const std::string& id) {
+  parts.Create(MakeReferencePart("bracket-" + id, {}));
+  Localisation loc;
+  loc.id = id;
+  loc.reference_part_id = "bracket-" + id;
+  loc.coarse_source = std::string(kCoarseSourceGiven);
+  loc.produced_by = "operations/localise-" + id;
+  localisations.Create(loc);
+}
+
+// Every field of a run set to a value that is not its default, the poses awkward.
+storage::Run MakeFullRun(const std::string& id, const std::string& path_id,
+                         const std::string& localisation_id) {
+  storage::Run run;
+  run.id = id;
+  run.path_id = path_id;
+  run.localisation_id = localisation_id;
+  run.T_base_part = AwkwardPose(21);
+  run.mode = RunMode::kPointToPoint;
+  run.tool_source = ToolSource::kDrawing;
+  run.T_wrist_tool = AwkwardPose(22);
+  run.speed_mm_per_s = 25.0 / 3.0;
+  run.calibration_ids = {"tool-1", "camera-1"};
+  run.status = RunStatus::kFailed;
+  run.status_message = "lost the seam at s = 41.5 mm";
+  run.produced_by = "operations/execute-" + id;
+  run.create_time_us = 1234567;
+  run.path_length_mm = 100.0 / 7.0;
+  run.first_profile_sequence = 9007199254740993;  // 2^53 + 1: not a double.
+  run.last_profile_sequence = static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max());
+  run.cell_time_s = 12.0 + 1.0 / 3.0;
+  return run;
+}
+
+// Samples whose doubles use every bit, including -0.0 and a denormal (the series are blobs, so
+// even the sign of a zero must come back).
+std::vector<TrackingErrorSample> AwkwardSamples() {
+  return {
+      {0.0, 0.1 / 3.0, 25.0 / 3.0, 0},
+      {0.5 / 3.0, -0.0, std::numeric_limits<double>::denorm_min(), 9007199254740993},
+      {-1.25, -0.2 / 7.0, 0.0, std::numeric_limits<std::int64_t>::max()},
+      {41.5, 0.07, -0.0, 17},
+  };
+}
+
+bool SameSample(const TrackingErrorSample& a, const TrackingErrorSample& b) {
+  return SameBits(a.s_mm, b.s_mm) && SameBits(a.error_mm, b.error_mm) &&
+         SameBits(a.speed_mm_per_s, b.speed_mm_per_s) && a.profile_sequence == b.profile_sequence;
+}
+
+void ExpectSameRun(const storage::Run& got, const storage::Run& want) {
+  EXPECT_EQ(got.id, want.id);
+  EXPECT_EQ(got.path_id, want.path_id);
+  EXPECT_EQ(got.given_path_label, want.given_path_label);
+  EXPECT_EQ(got.localisation_id, want.localisation_id);
+  EXPECT_TRUE(BitEqual(got.T_base_part, want.T_base_part));
+  EXPECT_EQ(got.mode, want.mode);
+  EXPECT_EQ(got.tool_source, want.tool_source);
+  EXPECT_TRUE(BitEqual(got.T_wrist_tool, want.T_wrist_tool));
+  EXPECT_TRUE(SameBits(got.speed_mm_per_s, want.speed_mm_per_s));
+  EXPECT_EQ(got.calibration_ids, want.calibration_ids);
+  EXPECT_EQ(got.status, want.status);
+  EXPECT_EQ(got.status_message, want.status_message);
+  EXPECT_EQ(got.produced_by, want.produced_by);
+  EXPECT_EQ(got.create_time_us, want.create_time_us);
+  EXPECT_TRUE(SameBits(got.path_length_mm, want.path_length_mm));
+  EXPECT_EQ(got.first_profile_sequence, want.first_profile_sequence);
+  EXPECT_EQ(got.last_profile_sequence, want.last_profile_sequence);
+  EXPECT_TRUE(SameBits(got.cell_time_s, want.cell_time_s));
+  const TrackingErrorSummary& a = got.tracking_error;
+  const TrackingErrorSummary& b = want.tracking_error;
+  EXPECT_EQ(a.sample_count, b.sample_count);
+  EXPECT_EQ(a.mean_abs_error_mm, b.mean_abs_error_mm);
+  EXPECT_EQ(a.rms_error_mm, b.rms_error_mm);
+  EXPECT_EQ(a.max_abs_error_mm, b.max_abs_error_mm);
+  EXPECT_EQ(a.p50_abs_error_mm, b.p50_abs_error_mm);
+  EXPECT_EQ(a.p95_abs_error_mm, b.p95_abs_error_mm);
+  EXPECT_TRUE(SameBits(a.covered_length_mm, b.covered_length_mm));
+}
+
+TEST_F(StorageRunsTest, RunRoundTripKeepsEveryFieldAndTheSeriesBitExact) {
+  CreateLocalisationFor(parts_, localisations_, "loc-1");
+  const storage::Run run = MakeFullRun("run-1", "seam-1", "loc-1");
+  const std::vector<TrackingErrorSample> samples = AwkwardSamples();
+  const storage::Run created = runs_.Create(run, samples);
+  EXPECT_THAT(created.calibration_ids, ElementsAre("camera-1", "tool-1"));
+  EXPECT_EQ(created.tracking_error.sample_count, 4);
+  EXPECT_EQ(*created.tracking_error.max_abs_error_mm, 0.07);
+  // |error| sorted: 0, 0.2/7, 0.1/3, 0.07; ranks ceil(0.5 * 4) = 2 and ceil(0.95 * 4) = 4.
+  EXPECT_EQ(*created.tracking_error.p50_abs_error_mm, 0.2 / 7.0);
+  EXPECT_EQ(*created.tracking_error.p95_abs_error_mm, 0.07);
+  EXPECT_EQ(created.tracking_error.covered_length_mm, 41.5 - -1.25);
+
+  const storage::Run got = runs_.Get("run-1");
+  ExpectSameRun(got, created);
+  EXPECT_EQ(got.localisation_id, std::optional<std::string>("loc-1"));
+  EXPECT_EQ(got.mode, RunMode::kPointToPoint);
+  EXPECT_EQ(got.tool_source, ToolSource::kDrawing);
+  const std::vector<storage::Run> listed = runs_.List({}).items;
+  ASSERT_EQ(listed.size(), 1u);
+  ExpectSameRun(listed[0], created);
+
+  const std::vector<TrackingErrorSample> loaded = runs_.LoadTrackingError("run-1");
+  ASSERT_EQ(loaded.size(), samples.size());
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    EXPECT_TRUE(SameSample(loaded[i], samples[i])) << "sample " << i;
+  }
+  EXPECT_TRUE(runs_.LoadGivenPoses("run-1").empty());  // A stored path's poses are the path's.
+
+  // Plain SQL sees the new columns, and the view one row per sample with its speed and profile.
+  const QueryResult row = db_->Query(
+      "SELECT mode, tool_source, speed_mm_per_s, first_profile_sequence, last_profile_sequence, "
+      "given_path_label, given_poses IS NULL, length(tracking_speeds), "
+      "length(tracking_sequences) FROM runs WHERE id = 'run-1'");
+  ASSERT_EQ(row.rows.size(), 1u);
+  EXPECT_EQ(std::get<std::string>(row.rows[0][0]), "point_to_point");
+  EXPECT_EQ(std::get<std::string>(row.rows[0][1]), "drawing");
+  EXPECT_EQ(std::get<double>(row.rows[0][2]), 25.0 / 3.0);
+  EXPECT_EQ(std::get<std::int64_t>(row.rows[0][3]), 9007199254740993);
+  EXPECT_EQ(std::get<std::int64_t>(row.rows[0][4]), std::numeric_limits<std::int64_t>::max());
+  EXPECT_EQ(std::get<std::string>(row.rows[0][5]), "");
+  EXPECT_EQ(std::get<std::int64_t>(row.rows[0][6]), 1);
+  EXPECT_EQ(std::get<std::int64_t>(row.rows[0][7]), 32);
+  EXPECT_EQ(std::get<std::int64_t>(row.rows[0][8]), 32);
+  const QueryResult view = db_->Query(
+      "SELECT sample_index, s_mm, error_mm, speed_mm_per_s, profile_sequence "
+      "FROM run_tracking_error WHERE run_id = 'run-1' ORDER BY sample_index");
+  EXPECT_THAT(view.columns, ElementsAre("sample_index", "s_mm", "error_mm", "speed_mm_per_s",
+                                        "profile_sequence"));
+  ASSERT_EQ(view.rows.size(), samples.size());
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    EXPECT_EQ(std::get<std::int64_t>(view.rows[i][0]), static_cast<std::int64_t>(i));
+    EXPECT_TRUE(SameBits(std::get<double>(view.rows[i][1]), samples[i].s_mm));
+    EXPECT_TRUE(SameBits(std::get<double>(view.rows[i][2]), samples[i].error_mm));
+    EXPECT_TRUE(SameBits(std::get<double>(view.rows[i][3]), samples[i].speed_mm_per_s));
+    EXPECT_EQ(std::get<std::int64_t>(view.rows[i][4]), samples[i].profile_sequence);
+  }
+  // The functions behind the view, and their errors.
+  EXPECT_EQ(QueryCount(*db_, "SELECT sample_sequence(X'0100000000000080', 0)"),
+            std::numeric_limits<std::int64_t>::min() + 1);
+  EXPECT_EQ(std::get<double>(db_->Query("SELECT sample_speed(X'000000000000f83f', 0)").rows[0][0]),
+            1.5);
+  EXPECT_TRUE(std::holds_alternative<std::monostate>(
+      db_->Query("SELECT sample_speed(NULL, 0)").rows.at(0).at(0)));
+  ExpectThrows<DatabaseError>([&] { db_->Query("SELECT sample_sequence(X'0100000000000080', 1)"); },
+                              "record index out of range");
+  ExpectThrows<DatabaseError>([&] { db_->Query("SELECT sample_speed(X'00', 0)"); },
+                              "not a whole number of packed records");
+}
+
+TEST_F(StorageRunsTest, GivenPathRunKeepsItsPosesAndNamesNoStoredPath) {
+  storage::Run run = MakeRun("run-cad", "", 50);
+  run.given_path_label = "bracket.step, edge 12";
+  std::vector<Pose> poses = CurvePoses(9, 700);  // More than a path chunk: one blob all the same.
+  poses[3].position_mm.x() = -0.0;
+  poses[5].position_mm.z() = std::numeric_limits<double>::denorm_min();
+  const storage::Run created = runs_.Create(run, {}, poses);
+  EXPECT_EQ(created.path_id, "");
+  const storage::Run got = runs_.Get("run-cad");
+  ExpectSameRun(got, created);
+  EXPECT_EQ(got.given_path_label, "bracket.step, edge 12");
+  EXPECT_FALSE(got.localisation_id.has_value());
+  const std::vector<Pose> loaded = runs_.LoadGivenPoses("run-cad");
+  ASSERT_EQ(loaded.size(), poses.size());
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    EXPECT_TRUE(BitEqual(loaded[i], poses[i])) << "pose " << i;
+  }
+  const QueryResult row =
+      db_->Query("SELECT path_id IS NULL, length(given_poses) FROM runs WHERE id = 'run-cad'");
+  EXPECT_EQ(std::get<std::int64_t>(row.rows.at(0).at(0)), 1);
+  EXPECT_EQ(std::get<std::int64_t>(row.rows.at(0).at(1)), 700 * 56);
+
+  // A path filter never lists it; the stored paths stay free to delete.
+  runs_.Create(MakeRun("run-1", "seam-1", 60), {});
+  EXPECT_THAT(runs_.List({}, std::string("seam-1")).items,
+              ElementsAre(::testing::Field(&storage::Run::id, "run-1")));
+  EXPECT_EQ(runs_.List({}).items.size(), 2u);
+  paths_.Delete("seam-2");
+  ExpectThrows<NotFoundError>([&] { runs_.LoadGivenPoses("run-9"); }, "runs/run-9 not found");
+  runs_.Delete("run-cad");
+  ExpectThrows<NotFoundError>([&] { runs_.LoadGivenPoses("run-cad"); }, "runs/run-cad not found");
+}
+
+TEST_F(StorageRunsTest, PercentilesAreNearestRankOfTheAbsoluteError) {
+  // |error| = 0.25 k for k = 1 .. 21, in a scrambled order with both signs, along s from -3 to
+  // 17 (not in order either).
+  std::vector<TrackingErrorSample> samples;
+  for (int i = 0; i < 21; ++i) {
+    const int k = (i * 8) % 21 + 1;  // 8 is coprime to 21: every k once.
+    const double s = i % 2 == 0 ? -3.0 + 0.5 * i : 17.5 - 0.5 * i;
+    samples.push_back({s, (k % 3 == 0 ? -0.25 : 0.25) * k, 10.0, i});
+  }
+  const TrackingErrorSummary summary =
+      runs_.Create(MakeRun("run-1", "seam-1", 1), samples).tracking_error;
+  // Nearest rank: p50 is the ceil(0.5 * 21) = 11th smallest, p95 the ceil(0.95 * 21) = 20th.
+  EXPECT_EQ(*summary.p50_abs_error_mm, 2.75);
+  EXPECT_EQ(*summary.p95_abs_error_mm, 5.0);
+  EXPECT_EQ(*summary.max_abs_error_mm, 5.25);
+  EXPECT_EQ(*summary.mean_abs_error_mm, 2.75);        // 0.25 * 11.
+  EXPECT_EQ(summary.covered_length_mm, 17.0 - -3.0);  // s from -3 (i = 0) to 17 (i = 1).
+  EXPECT_EQ(runs_.Get("run-1").tracking_error.p95_abs_error_mm, summary.p95_abs_error_mm);
+
+  // One sample: both percentiles are it, and it covers no length.
+  const TrackingErrorSummary one =
+      runs_.Create(MakeRun("run-2", "seam-1", 2), std::vector<TrackingErrorSample>{{4.0, -0.3}})
+          .tracking_error;
+  EXPECT_EQ(*one.p50_abs_error_mm, 0.3);
+  EXPECT_EQ(*one.p95_abs_error_mm, 0.3);
+  EXPECT_EQ(one.covered_length_mm, 0.0);
+  // Two: the smaller (rank 1) and the larger (rank 2).
+  const TrackingErrorSummary two =
+      runs_
+          .Create(MakeRun("run-3", "seam-1", 3),
+                  std::vector<TrackingErrorSample>{{1.0, 0.5}, {2.5, -0.125}})
+          .tracking_error;
+  EXPECT_EQ(*two.p50_abs_error_mm, 0.125);
+  EXPECT_EQ(*two.p95_abs_error_mm, 0.5);
+  EXPECT_EQ(two.covered_length_mm, 1.5);
+  // None: absent, NULL in SQL.
+  const TrackingErrorSummary none = runs_.Create(MakeRun("run-4", "seam-1", 4), {}).tracking_error;
+  EXPECT_FALSE(none.p50_abs_error_mm.has_value());
+  EXPECT_FALSE(none.p95_abs_error_mm.has_value());
+  EXPECT_EQ(none.covered_length_mm, 0.0);
+  EXPECT_EQ(QueryCount(*db_,
+                       "SELECT count(*) FROM runs WHERE id = 'run-4' AND p50_abs_error_mm IS NULL "
+                       "AND p95_abs_error_mm IS NULL AND covered_length_mm = 0"),
+            1);
+}
+
+TEST_F(StorageRunsTest, RunCreateValidatesEveryNewField) {
+  CreateLocalisationFor(parts_, localisations_, "loc-1");
+  const std::vector<Pose> given = CurvePoses(3, 4);
+  // Creates `run` (from MakeFullRun with `change` applied) and expects InvalidArgumentError on
+  // `field` with `message` in it.
+  const auto expect_invalid = [&](const std::function<void(storage::Run&)>& change,
+                                  const std::string& field, const std::string& message,
+                                  std::span<const TrackingErrorSample> samples = {},
+                                  std::span<const Pose> poses = {}) {
+    storage::Run run = MakeFullRun("run-1", "seam-1", "loc-1");
+    change(run);
+    EXPECT_EQ(
+        ExpectThrows<InvalidArgumentError>([&] { runs_.Create(run, samples, poses); }, message)
+            .field(),
+        field)
+        << message;
+  };
+  const auto as_given = [](storage::Run& r) {
+    r.path_id.clear();
+    r.given_path_label = "cad";
+  };
+  expect_invalid([](storage::Run& r) { r.given_path_label = "cad"; }, "given_path_label",
+                 "runs/run-1 names both path_id \"seam-1\" and given_path_label \"cad\"");
+  expect_invalid([](storage::Run& r) { r.path_id.clear(); }, "path_id",
+                 "runs/run-1 names neither path_id nor given_path_label");
+  expect_invalid([](storage::Run&) {}, "given_poses",
+                 "given_poses of runs/run-1 must be empty for a stored path (path_id \"seam-1\"), "
+                 "got 4 poses",
+                 {}, given);
+  expect_invalid(
+      as_given, "given_poses",
+      "given_poses of runs/run-1 must hold at least one pose for the given path \"cad\"");
+  std::vector<Pose> bad_given = given;
+  bad_given[1].position_mm.y() = std::nan("");
+  expect_invalid(as_given, "given_poses[1]", "given_poses[1] has a non-finite component", {},
+                 bad_given);
+  bad_given = given;
+  bad_given[0].orientation.coeffs() *= 1.001;
+  expect_invalid(as_given, "given_poses[0]", "given_poses[0] has a quaternion of norm", {},
+                 bad_given);
+  expect_invalid([](storage::Run& r) { r.path_id = "Seam 1"; }, "path_id",
+                 "path_id \"Seam 1\" is not a valid resource id");
+  expect_invalid([](storage::Run& r) { r.localisation_id = ""; }, "localisation_id",
+                 "localisation_id \"\" is not a valid resource id");
+  expect_invalid([](storage::Run& r) { r.T_wrist_tool.orientation.coeffs() *= 2.0; },
+                 "T_wrist_tool", "T_wrist_tool has a quaternion of norm 2");
+  expect_invalid(
+      [](storage::Run& r) {
+        r.T_wrist_tool.position_mm.z() = std::numeric_limits<double>::infinity();
+      },
+      "T_wrist_tool", "T_wrist_tool has a non-finite component");
+  expect_invalid([](storage::Run& r) { r.mode = static_cast<RunMode>(7); }, "mode",
+                 "mode 7 is not a run mode (blended, point_to_point)");
+  expect_invalid([](storage::Run& r) { r.tool_source = static_cast<ToolSource>(-1); },
+                 "tool_source", "tool_source -1 is not a tool source (calibration, drawing)");
+  expect_invalid([](storage::Run& r) { r.speed_mm_per_s = -1.0; }, "speed_mm_per_s",
+                 "speed_mm_per_s must be finite and >= 0, got -1");
+  expect_invalid([](storage::Run& r) { r.speed_mm_per_s = std::nan(""); }, "speed_mm_per_s",
+                 "speed_mm_per_s must be finite and >= 0, got nan");
+  expect_invalid(
+      [](storage::Run& r) { r.path_length_mm = std::numeric_limits<double>::infinity(); },
+      "path_length_mm", "path_length_mm must be finite and >= 0, got inf");
+  expect_invalid([](storage::Run& r) { r.cell_time_s = -0.5; }, "cell_time_s",
+                 "cell_time_s must be finite and >= 0, got -0.5");
+  expect_invalid(
+      [](storage::Run& r) {
+        r.first_profile_sequence = 10;
+        r.last_profile_sequence = 5;
+      },
+      "first_profile_sequence", "first_profile_sequence 10 is above last_profile_sequence 5");
+  expect_invalid(
+      [](storage::Run& r) {
+        r.last_profile_sequence =
+            static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max()) + 1;
+      },
+      "last_profile_sequence",
+      "last_profile_sequence must be at most 9223372036854775807, got 9223372036854775808");
+  expect_invalid(
+      [](storage::Run& r) {
+        r.first_profile_sequence = std::numeric_limits<std::uint64_t>::max();
+        r.last_profile_sequence = std::numeric_limits<std::uint64_t>::max();
+      },
+      "first_profile_sequence", "first_profile_sequence must be at most 9223372036854775807");
+  const std::vector<TrackingErrorSample> fast = {
+      {0.0, 0.1, 5.0, 1}, {0.5, 0.1, std::numeric_limits<double>::infinity(), 2}};
+  expect_invalid([](storage::Run&) {}, "samples[1]",
+                 "samples[1] must be finite, got s_mm 0.5, error_mm 0.1, speed_mm_per_s inf", fast);
+  const std::vector<TrackingErrorSample> early = {
+      {0.0, 0.1, 5.0, 1}, {0.5, 0.1, 5.0, 2}, {1.0, 0.1, 5.0, -1}};
+  expect_invalid([](storage::Run&) {}, "samples[2]",
+                 "samples[2] has profile_sequence -1; it must be >= 0", early);
+  expect_invalid([](storage::Run& r) { r.produced_by.clear(); }, "produced_by",
+                 "produced_by must not be empty");
+
+  // What the run refers to must exist.
+  storage::Run lost = MakeFullRun("run-1", "seam-1", "loc-9");
+  EXPECT_EQ(ExpectThrows<NotFoundError>([&] { runs_.Create(lost, {}); },
+                                        "localisations/loc-9 not found (localisation_id of "
+                                        "runs/run-1)")
+                .resource_name(),
+            "localisations/loc-9");
+  lost = MakeFullRun("run-1", "seam-9", "loc-1");
+  ExpectThrows<NotFoundError>([&] { runs_.Create(lost, {}); },
+                              "paths/seam-9 not found (path_id of runs/run-1)");
+  lost = MakeFullRun("run-1", "seam-1", "loc-1");
+  lost.calibration_ids = {"camera-1", "tool-9"};
+  ExpectThrows<NotFoundError>([&] { runs_.Create(lost, {}); },
+                              "calibrations/tool-9 not found (calibration_ids[1] of runs/run-1)");
+  // Nothing of a refused run was written.
+  EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM runs"), 0);
+  EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM run_calibrations"), 0);
+  // The same run, put right, is accepted.
+  runs_.Create(MakeFullRun("run-1", "seam-1", "loc-1"), AwkwardSamples());
+}
+
+TEST_F(StorageRunsTest, RunEnumsReadAndWriteTheirSqlNames) {
+  for (RunMode mode : {RunMode::kBlended, RunMode::kPointToPoint}) {
+    EXPECT_EQ(RunModeFromString("mode", ToString(mode)), mode);
+  }
+  for (ToolSource source : {ToolSource::kCalibration, ToolSource::kDrawing}) {
+    EXPECT_EQ(ToolSourceFromString("tool_source", ToString(source)), source);
+  }
+  EXPECT_EQ(ToString(RunMode::kPointToPoint), "point_to_point");
+  EXPECT_EQ(ToString(ToolSource::kDrawing), "drawing");
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([] { RunModeFromString("run.mode", "fast"); },
+                                               "run.mode \"fast\" is not a run mode")
+                .field(),
+            "run.mode");
+  EXPECT_EQ(ExpectThrows<InvalidArgumentError>([] { ToolSourceFromString("source", "cad"); },
+                                               "source \"cad\" is not a tool source")
+                .field(),
+            "source");
+}
+
+TEST_F(StorageRunsTest, RunsTableChecksItsRows) {
+  // A valid row by plain SQL, then one CHECK broken at a time.
+  const auto insert = [&](const std::string& id, const std::string& path_id,
+                          const std::string& label, const std::string& given_poses,
+                          const std::string& rest) {
+    db_->Execute(fmt::format(
+        "INSERT INTO runs (id, path_id, given_path_label, given_poses, part_x_mm, part_y_mm, "
+        "part_z_mm, part_qw, part_qx, part_qy, part_qz, mode, tool_source, tool_x_mm, tool_y_mm, "
+        "tool_z_mm, tool_qw, tool_qx, tool_qy, tool_qz, speed_mm_per_s, status, status_message, "
+        "produced_by, create_time_us, first_profile_sequence, last_profile_sequence, "
+        "sample_count, tracking_error, tracking_speeds, tracking_sequences) VALUES ('{}', {}, "
+        "'{}', {}, 0, 0, 0, 1, 0, 0, 0, {})",
+        id, path_id, label, given_poses, rest));
+  };
+  const std::string ok_rest =
+      "'blended', 'calibration', 0, 0, 0, 1, 0, 0, 0, 10, 'succeeded', '', 'sql', 1, 0, 0, 1, "
+      "zeroblob(16), zeroblob(8), zeroblob(8)";
+  const std::string pose = "zeroblob(56)";
+  insert("run-sql", "'seam-1'", "", "NULL", ok_rest);
+  insert("run-sql-given", "NULL", "cad", pose, ok_rest);
+  const auto expect_check = [&](const std::string& path_id, const std::string& label,
+                                const std::string& given_poses, const std::string& rest) {
+    ExpectThrows<DatabaseError>([&] { insert("run-bad", path_id, label, given_poses, rest); },
+                                "CHECK constraint failed");
+  };
+  expect_check("'seam-1'", "cad", "NULL", ok_rest);      // Both a stored and a given path.
+  expect_check("NULL", "", pose, ok_rest);               // Neither.
+  expect_check("'seam-1'", "", pose, ok_rest);           // Given poses for a stored path.
+  expect_check("NULL", "cad", "NULL", ok_rest);          // A given path without poses.
+  expect_check("NULL", "cad", "zeroblob(55)", ok_rest);  // Not whole poses.
+  expect_check("NULL", "cad", "zeroblob(0)", ok_rest);   // No pose.
+  expect_check("NULL", "cad", "'56 characters of text, not a blob, 56 characters of text'",
+               ok_rest);
+  const auto with = [&](const std::string& from, const std::string& to) {
+    std::string rest = ok_rest;
+    rest.replace(rest.find(from), from.size(), to);
+    return rest;
+  };
+  expect_check("'seam-1'", "", "NULL", with("'blended'", "'fast'"));
+  expect_check("'seam-1'", "", "NULL", with("'calibration'", "'cad'"));
+  expect_check("'seam-1'", "", "NULL", with(", 10, ", ", -0.5, "));  // Negative speed.
+  expect_check("'seam-1'", "", "NULL", with("1, 0, 0, 1, zeroblob", "1, -1, 0, 1, zeroblob"));
+  expect_check("'seam-1'", "", "NULL", with("1, 0, 0, 1, zeroblob", "1, 5, 4, 1, zeroblob"));
+  expect_check("'seam-1'", "", "NULL",
+               with("zeroblob(8), zeroblob(8)",
+                    "zeroblob(16), "
+                    "zeroblob(8)"));
+  expect_check("'seam-1'", "", "NULL",
+               with("zeroblob(8), zeroblob(8)",
+                    "zeroblob(8), "
+                    "zeroblob(0)"));
+  expect_check("'seam-1'", "", "NULL",
+               with("zeroblob(8), zeroblob(8)",
+                    "zeroblob(8), "
+                    "'8 chars!'"));
+  ExpectThrows<DatabaseError>(
+      [&] { insert("run-bad", "NULL", "cad", pose, with("10, 'succeeded'", "NULL, 'succeeded'")); },
+      "NOT NULL constraint failed: runs.speed_mm_per_s");
+  EXPECT_EQ(QueryCount(*db_, "SELECT count(*) FROM runs"), 2);
+  // What SQL wrote reads back through the repository.
+  EXPECT_EQ(runs_.Get("run-sql-given").given_path_label, "cad");
+  EXPECT_THAT(runs_.LoadGivenPoses("run-sql-given"),
+              ElementsAre(Pose{Eigen::Vector3d::Zero(), Eigen::Quaterniond(0, 0, 0, 0)}));
+  EXPECT_THAT(runs_.LoadTrackingError("run-sql"), ElementsAre(TrackingErrorSample{}));
+}
+
+TEST_F(StorageRunsTest, RunsKeepTheirPathAndLocalisationFromBeingDeleted) {
+  CreateLocalisationFor(parts_, localisations_, "loc-1");
+  CreateLocalisationFor(parts_, localisations_, "loc-2");
+  storage::Run stored = MakeFullRun("run-1", "seam-1", "loc-1");
+  runs_.Create(stored, {});
+  storage::Run given = MakeFullRun("run-2", "", "loc-2");
+  given.given_path_label = "cad";
+  given.create_time_us += 1;
+  runs_.Create(given, {}, CurvePoses(1, 3));
+  // List by localisation, alone and with a path.
+  EXPECT_THAT(runs_.List({}, std::nullopt, std::string("loc-2")).items,
+              ElementsAre(::testing::Field(&storage::Run::id, "run-2")));
+  EXPECT_THAT(runs_.List({}, std::string("seam-1"), std::string("loc-1")).items,
+              ElementsAre(::testing::Field(&storage::Run::id, "run-1")));
+  EXPECT_TRUE(runs_.List({}, std::string("seam-1"), std::string("loc-2")).items.empty());
+  EXPECT_EQ(
+      ExpectThrows<InvalidArgumentError>([&] { runs_.List({}, std::nullopt, std::string("Loc")); },
+                                         "localisation_id \"Loc\" is not a valid resource id")
+          .field(),
+      "localisation_id");
+  const std::string token = runs_.List({1, ""}, std::nullopt, std::string("loc-1")).next_page_token;
+  EXPECT_TRUE(token.empty());
+  const std::string all_token = runs_.List({1, ""}).next_page_token;
+  ASSERT_FALSE(all_token.empty());
+  ExpectThrows<InvalidArgumentError>(
+      [&] {
+        runs_.List({1, all_token}, std::nullopt, std::string("loc-1"));
+      },
+      "is not a token this List returned");
+
+  EXPECT_EQ(ExpectThrows<FailedPreconditionError>([&] { paths_.Delete("seam-1"); },
+                                                  "cannot delete paths/seam-1: runs/run-1")
+                .resource_name(),
+            "paths/seam-1");
+  EXPECT_EQ(ExpectThrows<FailedPreconditionError>([&] { localisations_.Delete("loc-1"); },
+                                                  "cannot delete localisations/loc-1: runs/run-1")
+                .resource_name(),
+            "localisations/loc-1");
+  ExpectThrows<FailedPreconditionError>([&] { localisations_.Delete("loc-2"); },
+                                        "cannot delete localisations/loc-2: runs/run-2");
+  paths_.Delete("seam-2");  // No run executed it.
+  runs_.Delete("run-1");
+  runs_.Delete("run-2");
+  paths_.Delete("seam-1");
+  localisations_.Delete("loc-1");
+  localisations_.Delete("loc-2");
+  EXPECT_TRUE(db_->Query("SELECT * FROM pragma_foreign_key_check").rows.empty());
+}
+
 // --- Localisations ----------------------------------------------------------------------------
 
 class StorageLocalisationsTest : public StorageRepositoriesTest {
@@ -1157,18 +1639,18 @@ TEST_F(StorageLocalisationsTest, DeleteRefusalsKeepRecordsTraceable) {
                 .resource_name(),
             "calibrations/laser-1");
 
-  // A run moved by the localisation. Runs name it in runs.localisation_id, which only SQL sets.
+  // A run moved by the localisation (runs.localisation_id, a foreign key).
   edges_.Create(MakeEdgeModel("edge-1"));
   paths_.Create(MakePath("seam-1", "edge-1"), CurvePoses(7, 10));
   storage::Run run;
   run.id = "run-1";
   run.path_id = "seam-1";
+  run.localisation_id = "loc-1";
   run.produced_by = "operations/execute-run-1";
   runs_.Create(run, {});
   ExpectThrows<DatabaseError>(
       [&] { db_->Execute("UPDATE runs SET localisation_id = 'loc-9' WHERE id = 'run-1'"); },
       "FOREIGN KEY constraint failed");
-  db_->Execute("UPDATE runs SET localisation_id = 'loc-1' WHERE id = 'run-1'");
   EXPECT_EQ(ExpectThrows<FailedPreconditionError>([&] { localisations_.Delete("loc-1"); },
                                                   "cannot delete localisations/loc-1: runs/run-1")
                 .resource_name(),
