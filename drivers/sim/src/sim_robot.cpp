@@ -428,25 +428,25 @@ std::uint64_t SimRobot::MoveLinear(const Pose& T_base_tool, const CartesianMotio
   return StartMotion(std::move(followers));
 }
 
-std::uint64_t SimRobot::MovePath(std::span<const Pose> T_base_tool, const PathMotion& motion) {
-  std::lock_guard lock(mutex_);
-  RequireMotionAllowed("MovePath");
-  CheckArgument(!T_base_tool.empty(), "MovePath: the path has no poses");
+void SimRobot::CheckPathArguments(std::span<const Pose> T_base_tool, const PathMotion& motion,
+                                  const char* what) const {
+  CheckArgument(!T_base_tool.empty(), fmt::format("{}: the path has no poses", what));
   for (std::size_t i = 0; i < T_base_tool.size(); ++i) {
-    CheckArgument(IsFinitePose(T_base_tool[i]), fmt::format("MovePath: pose {} must be finite", i));
+    CheckArgument(IsFinitePose(T_base_tool[i]), fmt::format("{}: pose {} must be finite", what, i));
   }
-  CheckCartesianMotion(motion.motion, settings_.max_tcp_speed_mm_per_s, "MovePath");
+  CheckCartesianMotion(motion.motion, settings_.max_tcp_speed_mm_per_s, what);
   CheckArgument(
       std::isfinite(motion.blend_radius_mm) && motion.blend_radius_mm >= 0.0,
-      fmt::format("MovePath: blend_radius_mm must be >= 0, got {}", motion.blend_radius_mm));
-  if (!AtRest()) {
-    throw DriverError(DriverErrorReason::kRobotMoving,
-                      "MovePath refused: the robot is moving; Stop() and wait first");
-  }
+      fmt::format("{}: blend_radius_mm must be >= 0, got {}", what, motion.blend_radius_mm));
+}
+
+std::deque<std::unique_ptr<PathFollower>> SimRobot::PlanPath(const JointVector& q_start,
+                                                             std::span<const Pose> T_base_tool,
+                                                             const PathMotion& motion) const {
   std::deque<std::unique_ptr<PathFollower>> followers;
   if (!motion.blended) {
-    Eigen::Isometry3d T_from = ToolOf(q_cmd_);
-    JointVector q_from = q_cmd_;
+    Eigen::Isometry3d T_from = ToolOf(q_start);
+    JointVector q_from = q_start;
     for (std::size_t i = 0; i < T_base_tool.size(); ++i) {
       const Eigen::Isometry3d T_to = T_base_tool[i].ToIsometry();
       JointVector q_to;
@@ -460,19 +460,51 @@ std::uint64_t SimRobot::MovePath(std::span<const Pose> T_base_tool, const PathMo
       q_from = q_to;
     }
   } else {
-    std::vector<Eigen::Isometry3d> vias{ToolOf(q_cmd_)};
+    std::vector<Eigen::Isometry3d> vias{ToolOf(q_start)};
     for (const Pose& pose : T_base_tool) vias.push_back(pose.ToIsometry());
     std::unique_ptr<CartesianPath> path =
         CartesianPath::Blended(nominal_, T_wrist_tool_, vias, motion.blend_radius_mm);
     const ScalingLimits limits = CartesianLimits(*path, motion.motion);
     const ReachabilityResult check =
-        PathFollower::Validate(*path, limits, q_cmd_, nominal_.limits(), kCycleS);
+        PathFollower::Validate(*path, limits, q_start, nominal_.limits(), kCycleS);
     if (!check.reachable) {
       throw DriverError(check.reason, "MovePath (blended): " + check.message, check.joint_index);
     }
     followers.push_back(std::make_unique<PathFollower>(std::move(path), limits));
   }
-  return StartMotion(std::move(followers));
+  return followers;
+}
+
+std::uint64_t SimRobot::MovePath(std::span<const Pose> T_base_tool, const PathMotion& motion) {
+  std::lock_guard lock(mutex_);
+  RequireMotionAllowed("MovePath");
+  CheckPathArguments(T_base_tool, motion, "MovePath");
+  if (!AtRest()) {
+    throw DriverError(DriverErrorReason::kRobotMoving,
+                      "MovePath refused: the robot is moving; Stop() and wait first");
+  }
+  return StartMotion(PlanPath(q_cmd_, T_base_tool, motion));
+}
+
+ReachabilityResult SimRobot::CheckPath(const JointVector& start, std::span<const Pose> T_base_tool,
+                                       const PathMotion& motion) const {
+  std::lock_guard lock(mutex_);
+  lifecycle_.RequireConfigured();
+  ReachabilityResult result;
+  try {
+    CheckPathArguments(T_base_tool, motion, "CheckPath");
+    const ReachabilityResult joints = nominal_.CheckJoints(start);
+    if (!joints.reachable) return joints;
+    (void)PlanPath(start, T_base_tool, motion);
+  } catch (const DriverError& e) {
+    result.reason = e.reason();
+    result.message = e.what();
+    result.joint_index = e.joint_index();
+    return result;
+  }
+  result.reachable = true;
+  result.joints = start;
+  return result;
 }
 
 void SimRobot::Jog(const JogCommand& command) {

@@ -78,6 +78,13 @@ class Robot : public Driver {
   virtual std::uint64_t MoveLinear(const Pose& T_base_tool, const CartesianMotion& motion) = 0;
   /// Motion through `T_base_tool` in order, starting from the current pose (PathMotion says how).
   virtual std::uint64_t MovePath(std::span<const Pose> T_base_tool, const PathMotion& motion) = 0;
+  /// MovePath's validation without moving: the path through `T_base_tool` (active tool) as it
+  /// would run with the robot at rest at the joints `start` [rad]. Reachable, or the reason
+  /// (kOutOfReach, kJointLimit, kSingular, kInvalidArgument, ...) with the offending values and
+  /// the pose's index in the message. Lets a procedure check a whole motion (the path from where
+  /// an approach will leave the robot) before its first move.
+  virtual ReachabilityResult CheckPath(const JointVector& start, std::span<const Pose> T_base_tool,
+                                       const PathMotion& motion) const = 0;
   /// Hold-to-run manual motion (see JogCommand). Refreshing a jog keeps its motion id; a jog may
   /// start only at rest or while jogging.
   virtual void Jog(const JogCommand& command) = 0;

@@ -190,6 +190,8 @@ class SimRobot final : public Robot, public SimDevice {
   std::uint64_t MoveJointsToPose(const Pose& T_base_tool, const JointMotion& motion) override;
   std::uint64_t MoveLinear(const Pose& T_base_tool, const CartesianMotion& motion) override;
   std::uint64_t MovePath(std::span<const Pose> T_base_tool, const PathMotion& motion) override;
+  ReachabilityResult CheckPath(const JointVector& start, std::span<const Pose> T_base_tool,
+                               const PathMotion& motion) const override;
   void Jog(const JogCommand& command) override;
   void Stop() override;
   void ResetProtectiveStop() override;
@@ -289,6 +291,13 @@ class SimRobot final : public Robot, public SimDevice {
                                                    const CartesianMotion& motion,
                                                    const JointVector& q_start,
                                                    JointVector* q_end) const;
+  // MovePath's argument checks (DriverError kInvalidArgument), `what` naming the caller.
+  void CheckPathArguments(std::span<const Pose> T_base_tool, const PathMotion& motion,
+                          const char* what) const;
+  // MovePath's plan from `q_start` (validated: DriverError with the reason otherwise).
+  std::deque<std::unique_ptr<internal::PathFollower>> PlanPath(const JointVector& q_start,
+                                                               std::span<const Pose> T_base_tool,
+                                                               const PathMotion& motion) const;
   void StopMotion(MotionStatus status);
   void StepTrajectory(double dt);
   void StepJog(double dt);
