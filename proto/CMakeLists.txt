@@ -10,6 +10,7 @@ set(CELL_PROTOS
   cell/v1/sensor_service.proto
   cell/v1/calibration_service.proto
   cell/v1/localisation_service.proto
+  cell/v1/execution_service.proto
   cell/v1/teaching_service.proto
   cell/v1/sim_service.proto
   google/rpc/status.proto
@@ -22,6 +23,7 @@ set(CELL_GRPC_PROTOS
   cell/v1/sensor_service.proto
   cell/v1/calibration_service.proto
   cell/v1/localisation_service.proto
+  cell/v1/execution_service.proto
   cell/v1/teaching_service.proto
   cell/v1/sim_service.proto)
 # Standard gRPC protos (Debian's grpc-proto): health (served by us) and reflection (for clients).

@@ -19,7 +19,9 @@ add_library(cellsrv_api STATIC
   src/teaching_service.cpp
   src/convert_teaching.cpp
   src/localisation_service.cpp
-  src/convert_localisation.cpp)
+  src/convert_localisation.cpp
+  src/execution_service.cpp
+  src/convert_execution.cpp)
 cell_project_target(cellsrv_api)
 target_include_directories(cellsrv_api PUBLIC
   "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>")

@@ -9,6 +9,7 @@ add_library(cellsrv_cell STATIC
   src/calibration_tool.cpp
   src/cell.cpp
   src/errors.cpp
+  src/execution.cpp
   src/lease.cpp
   src/localisation.cpp
   src/localisation_overhead.cpp
@@ -24,5 +25,5 @@ target_include_directories(cellsrv_cell
   PUBLIC "$<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>"
   PRIVATE "${CMAKE_CURRENT_BINARY_DIR}/generated")
 target_link_libraries(cellsrv_cell PUBLIC cellsrv_storage cellsrv_drivers cellsrv_calibration
-  cellsrv_teaching cellsrv_vision cellsrv_localisation Threads::Threads
+  cellsrv_teaching cellsrv_vision cellsrv_localisation cellsrv_execution Threads::Threads
   PRIVATE opencv_imgcodecs spdlog::spdlog fmt::fmt)

@@ -5,6 +5,7 @@
 add_subdirectory(calibration)
 add_subdirectory(teaching)
 add_subdirectory(localisation)
+add_subdirectory(execution)
 add_subdirectory(vision)
 add_subdirectory(cell)
 add_subdirectory(api)

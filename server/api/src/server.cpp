@@ -6,6 +6,7 @@
 
 #include "cellsrv/api/calibration_service.h"
 #include "cellsrv/api/cell_service.h"
+#include "cellsrv/api/execution_service.h"
 #include "cellsrv/api/health_service.h"
 #include "cellsrv/api/localisation_service.h"
 #include "cellsrv/api/operations_service.h"
@@ -23,6 +24,7 @@ OperationResults ApiServer::StandardResults() {
   CalibrationServiceImpl::RegisterResults(results);
   TeachingServiceImpl::RegisterResults(results);
   LocalisationServiceImpl::RegisterResults(results);
+  ExecutionServiceImpl::RegisterResults(results);
   return results;
 }
 
@@ -38,6 +40,7 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   calibration_service_ = std::make_unique<CalibrationServiceImpl>(context);
   teaching_service_ = std::make_unique<TeachingServiceImpl>(context);
   localisation_service_ = std::make_unique<LocalisationServiceImpl>(context);
+  execution_service_ = std::make_unique<ExecutionServiceImpl>(context);
   operations_service_ = std::make_unique<OperationsServiceImpl>(context);
   health_service_ = std::make_unique<HealthServiceImpl>(std::set<std::string>{
       cell::v1::CellService::service_full_name(), cell::v1::RobotService::service_full_name(),
@@ -45,6 +48,7 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
       cell::v1::CalibrationService::service_full_name(),
       cell::v1::TeachingService::service_full_name(),
       cell::v1::LocalisationService::service_full_name(),
+      cell::v1::ExecutionService::service_full_name(),
       cell::v1::OperationsService::service_full_name()});
   for (const auto& make : extra_services) extra_services_.push_back(make(context));
 
@@ -59,6 +63,7 @@ ApiServer::ApiServer(Cell& cell, const std::string& listen_address,
   builder.RegisterService(calibration_service_.get());
   builder.RegisterService(teaching_service_.get());
   builder.RegisterService(localisation_service_.get());
+  builder.RegisterService(execution_service_.get());
   builder.RegisterService(operations_service_.get());
   builder.RegisterService(health_service_.get());
   for (const auto& service : extra_services_) builder.RegisterService(service.get());

@@ -41,6 +41,7 @@ const std::vector<OperationKind>& Cell::OperationKinds() {
       {"create_reference_part", typeid(ReferencePartResult)},
       {"localise_part", typeid(LocaliseResult)},
       {"capture_table_background", typeid(TableBackgroundResult)},
+      {"execute_path", typeid(ExecuteResult)},
   };
   return kinds;
 }

@@ -24,3 +24,9 @@ target_include_directories(test_server_teaching PRIVATE "${CMAKE_CURRENT_SOURCE_
 cell_add_test(test_server_localisation SOURCES test_server_localisation.cpp
   LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage PROPERTIES TIMEOUT 1800)
 target_include_directories(test_server_localisation PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")
+
+# Execution against the mock cell's truth: the calibrations, a coarse and a fine teach, the fine
+# path executed and the CAD baselines, with the simulated clock at ten times real time.
+cell_add_test(test_server_execution SOURCES test_server_execution.cpp
+  LIBS cellsrv_mock cellsrv_api_sim cellsrv_storage PROPERTIES TIMEOUT 1800)
+target_include_directories(test_server_execution PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/..")

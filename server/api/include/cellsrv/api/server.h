@@ -25,6 +25,7 @@ class SensorServiceImpl;
 class CalibrationServiceImpl;
 class TeachingServiceImpl;
 class LocalisationServiceImpl;
+class ExecutionServiceImpl;
 class OperationsServiceImpl;
 class HealthServiceImpl;
 
@@ -69,6 +70,7 @@ class ApiServer {
   std::unique_ptr<CalibrationServiceImpl> calibration_service_;
   std::unique_ptr<TeachingServiceImpl> teaching_service_;
   std::unique_ptr<LocalisationServiceImpl> localisation_service_;
+  std::unique_ptr<ExecutionServiceImpl> execution_service_;
   std::unique_ptr<OperationsServiceImpl> operations_service_;
   std::unique_ptr<HealthServiceImpl> health_service_;
   std::vector<std::unique_ptr<grpc::Service>> extra_services_;

@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "cellsrv/cell/calibration.h"
+#include "cellsrv/cell/execution.h"
 #include "cellsrv/cell/hardware.h"
 #include "cellsrv/cell/lease.h"
 #include "cellsrv/cell/localisation.h"
@@ -344,6 +345,20 @@ class Cell {
   /// localisation's reference part.
   std::vector<Pose> TransferPath(const std::string& path_id, const std::string& localisation_id);
 
+  // --- Execution (server/cell/src/execution.cpp, docs/execution.md). ---
+
+  /// Validates and starts a path execution (holds the robot, and the scanner when the run
+  /// measures: an edge model and an active laser calibration): the request (kInvalidArgument
+  /// naming the field), the path and localisation (kNotFound, kFailedPrecondition
+  /// PATH_NOT_ON_REFERENCE_PART), the tool calibration (kFailedPrecondition NO_TOOL_CALIBRATION),
+  /// and every motion from the approach to the retract with the run's tool (kFailedPrecondition
+  /// PATH_UNREACHABLE naming the first pose out of reach), all before anything moves. Result
+  /// ExecuteResult. A run that started moving is stored however it ends.
+  OperationSnapshot StartExecutePath(const ExecuteRequest& request, const CommandContext& command);
+  /// The live tracking error of the execution `operation_id` (empty: the one running);
+  /// kNotFound NO_EXECUTION_RUNNING.
+  std::shared_ptr<const TrackingFeed> TrackingFeedOf(const std::string& operation_id);
+
   /// Starts an online copy of the database into data_dir/backups/<backup_id>.sqlite3. An empty
   /// id becomes "cell-YYYYMMDD-HHMMSS". Throws kInvalidArgument (field `backup_id`) for a bad id
   /// and kAlreadyExists when that file exists.
@@ -395,6 +410,9 @@ class Cell {
   // The path id a teach will store: `requested` checked (kInvalidArgument naming `path_id`,
   // kAlreadyExists PATH_EXISTS), or a new "{prefix}-YYYYMMDD-HHMMSS[-N]".
   std::string NewPathId(const std::string& prefix, const std::string& requested);
+  // The run id an execution will store: `requested` checked (kInvalidArgument naming `run_id`,
+  // kAlreadyExists RUN_EXISTS), or a new "run-YYYYMMDD-HHMMSS[-N]".
+  std::string NewRunId(const std::string& requested);
   // The active laser calibration (kFailedPrecondition NO_LASER_CALIBRATION without one).
   storage::Calibration ActiveLaserCalibration();
   // A sample located with `model`, its candidates taken into the base frame through its latched
@@ -501,6 +519,10 @@ class Cell {
   std::map<std::string, TeachingSession> sessions_;
   std::mutex references_mutex_;  // guards references_
   std::map<std::string, std::shared_ptr<const IndexedPart>> references_;
+  std::mutex feeds_mutex_;  // guards feeds_
+  // The executions' live tracking error by operation id; a finished one's is dropped when the
+  // next starts.
+  std::map<std::string, std::shared_ptr<TrackingFeed>> feeds_;
 };
 
 }  // namespace cellsrv
