@@ -24,7 +24,7 @@ packages=(
   # the peers bench_icp measures the registration against (PCL is above)
   libopen3d-dev
   # Python client
-  python3 python3-grpcio python3-protobuf python3-pytest
+  python3 python3-grpcio python3-protobuf python3-pytest python3-matplotlib
   # lint
   clang-format clang-tidy
 )

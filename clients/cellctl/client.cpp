@@ -105,6 +105,7 @@ Client::Client(const Options& options)
       calibration_(v1::CalibrationService::NewStub(channel_)),
       teaching_(v1::TeachingService::NewStub(channel_)),
       localisation_(v1::LocalisationService::NewStub(channel_)),
+      execution_(v1::ExecutionService::NewStub(channel_)),
       health_(grpc::health::v1::Health::NewStub(channel_)) {
   if (options_.client_name.empty()) options_.client_name = DefaultClientName();
 }

@@ -5,7 +5,8 @@
 // (WithLease) for their whole duration; reads never take it. Commands that wait for an
 // operation show its progress and cancel it on Ctrl-C. The calibration commands are in
 // calibrate.cpp, the teaching commands (edge models, locating, teaching, paths) in teach.cpp,
-// the localisation commands (reference parts, localisations, path transfer) in part.cpp.
+// the localisation commands (reference parts, localisations, path transfer) in part.cpp, the
+// execution commands (executing a path, runs, the tracking error) in run.cpp.
 
 #include <chrono>
 #include <cstdint>
@@ -20,6 +21,7 @@
 
 #include "cell/v1/calibration_service.grpc.pb.h"
 #include "cell/v1/cell_service.grpc.pb.h"
+#include "cell/v1/execution_service.grpc.pb.h"
 #include "cell/v1/localisation_service.grpc.pb.h"
 #include "cell/v1/operations_service.grpc.pb.h"
 #include "cell/v1/robot_service.grpc.pb.h"
@@ -180,6 +182,22 @@ class Client {
   int PartTransfer(const std::string& path, const std::string& localisation,
                    const std::string& out);
 
+  // --- execution (run.cpp)
+  /// Executes a path under the lease (`detach`ed if asked), showing its progress (the arc
+  /// length reached), then the run's summary (or, with --json, the result message); exit 1 when
+  /// the operation fails or the run did not succeed. Without `wait` the operation is printed at
+  /// once: main.cpp allows that only when the execution outlives cellctl's own lease (`detach`,
+  /// or a --lease-id held elsewhere).
+  int RunExecute(const cell::v1::ExecutePathRequest& request, bool wait, bool detach);
+  /// A run ("runs/{id}" or the id); with `samples` its series too; with `plot` its tracking
+  /// error along the path drawn to that PNG file (WriteTrackingErrorPng, run.h).
+  int RunShow(const std::string& name, bool samples, const std::string& plot);
+  /// Every page, oldest first; of `path` only when it is not empty.
+  int RunList(const std::string& path);
+  /// StreamTrackingError of `operation` (empty: the execution running): every sample batch as
+  /// it comes (s and error), until the execution ends. No lease.
+  int RunWatch(const std::string& operation);
+
   // --- the mock cell
   int SimTruth();
   int SimFault(const cell::v1::InjectRobotFaultRequest& request);
@@ -229,6 +247,7 @@ class Client {
   std::unique_ptr<cell::v1::CalibrationService::Stub> calibration_;
   std::unique_ptr<cell::v1::TeachingService::Stub> teaching_;
   std::unique_ptr<cell::v1::LocalisationService::Stub> localisation_;
+  std::unique_ptr<cell::v1::ExecutionService::Stub> execution_;
   std::unique_ptr<grpc::health::v1::Health::Stub> health_;
 };
 

@@ -60,20 +60,26 @@
 //                           [--detach] |
 //             part show NAME | part list [--localisations [--reference REF]] |
 //             part delete NAME | part transfer PATH --localisation LOC [--out FILE.csv] |
-//             part background [--id ID] [--detach]
+//             part background [--id ID] [--detach] |
+//             run execute PATH [--localisation LOC] [--speed MM_PER_S]
+//                         [--mode blended|point-to-point] [--tool calibration|drawing]
+//                         [--blend MM] [--approach MM] [--rate HZ] [--edge-model ID] [--id RUN_ID]
+//                         [--detach] [--no-wait] |
+//             run show RUN [--samples] [--plot FILE.png] | run list [--path PATH] |
+//             run watch [OPERATION]
 //
 // Commands that move the robot or change a device (robot move, jog, reset, tool; scanner start,
 // stop, trigger, scan; calibrate; calibration activate of a tool calibration; teach coarse and
-// fine; session locate and align; part teach-reference, localise and background) take the cell's
-// control lease for as long as they run, named by --client-name (default cellctl@<hostname>), or
-// use the lease given with --lease-id (e.g. one that `cellctl lease hold` keeps). robot stop never
-// needs it.
+// fine; session locate and align; part teach-reference, localise and background; run execute)
+// take the cell's control lease for as long as they run, named by --client-name (default
+// cellctl@<hostname>), or use the lease given with --lease-id (e.g. one that `cellctl lease hold`
+// keeps). robot stop never needs it.
 //
 // Commands that wait for an operation (robot move, scanner scan, calibrate, teach coarse and
-// fine, session align, part teach-reference, localise and background) show its progress:
-// one line redrawn in place on a terminal, a line per stage and per 10 % otherwise. Ctrl-C asks
-// the server to cancel the operation and waits for it to end (a second Ctrl-C quits at once).
-// calibrate ends with the calibration's quality report (with --json: the result message);
+// fine, session align, part teach-reference, localise and background, run execute) show its
+// progress: one line redrawn in place on a terminal, a line per stage and per 10 % otherwise.
+// Ctrl-C asks the server to cancel the operation and waits for it to end (a second Ctrl-C quits
+// at once). calibrate ends with the calibration's quality report (with --json: the result message);
 // calibrate verify exits 1 when the calibration no longer holds. Calibration NAMEs are
 // "calibrations/{id}" or just the id, edge model NAMEs "edgeModels/{id}" or the id, path NAMEs
 // "paths/{id}" or the id, session NAMEs "teachingSessions/{id}" or the id. model create and teach
@@ -96,6 +102,18 @@
 // moved onto the localised part or, with --out, writes its poses as path export --format csv
 // does.
 //
+// Execution: run execute moves the tool along a taught path (PATH: "paths/{id}" or the id),
+// moved onto a localised part by --localisation (LOC: "localisations/{id}" or the id), while the
+// laser measures the tracking error; its progress is the arc length the tool reached, and it ends
+// with the run's summary (RMS, max, p50, p95 of the tracking error, the samples and the length
+// they cover), exit 1 when the run did not succeed. --no-wait prints the operation at once; it
+// needs --detach (or a --lease-id held elsewhere), since the end of cellctl's own lease would
+// cancel the execution. run show prints a run (RUN: "runs/{id}" or the id), with --samples its
+// tracking-error series, with --plot its tracking error along the path drawn to a PNG; run list
+// lists the runs (of --path); run watch prints the running execution's tracking error (of
+// OPERATION, "operations/{id}" or the id) batch by batch until it ends (NOT_FOUND when none
+// runs).
+//
 // Exit status: 0 on success, 1 when the server answered with an error (printed to stderr as
 // "cellctl: CODE: message (reason R, field F)"), 2 on bad usage, 3 when the server cannot be
 // reached.
@@ -113,6 +131,7 @@
 #include "client.h"
 #include "output.h"
 #include "part.h"
+#include "run.h"
 #include "teach.h"
 
 namespace {
@@ -687,6 +706,61 @@ static int Run(int argc, char** argv) {
                               "background id ([a-z][a-z0-9-]*); default from the time");
   part_detach_flag(part_background);
 
+  // Execution. As for localisation, the server checks the values (INVALID_ARGUMENT naming the
+  // field); 0 and unset mean its defaults. The words of --mode and --tool are checked here, so
+  // that no value the proto does not define is ever sent.
+  auto* runc = cli.add_subcommand("run", "path execution and its runs: execute, show, list, watch");
+  runc->require_subcommand(1);
+  std::string run_path, run_localisation, run_mode, run_tool, run_edge_model, run_id, run_name;
+  std::string run_plot, run_operation, run_list_path;
+  double run_speed = 0.0, run_blend = 0.0, run_approach = 0.0, run_rate = 0.0;
+  bool run_detach = false, run_no_wait = false, run_samples = false;
+  auto* run_execute = runc->add_subcommand(
+      "execute",
+      "execute a path with the tool while the laser measures the tracking error (holds the "
+      "lease; waits)");
+  run_execute->add_option("path", run_path, "the path: paths/{id} or the id")->required();
+  run_execute->add_option("--localisation", run_localisation,
+                          "move the path onto this localised part: localisations/{id} or the id "
+                          "(default: the path as taught)");
+  run_execute->add_option("--speed", run_speed, "tool-tip speed [mm/s], (0, 100] (default 10)");
+  run_execute->add_option("--mode", run_mode, "blended (default) or point-to-point")
+      ->check(CLI::IsMember({"blended", "point-to-point"}));
+  run_execute
+      ->add_option("--tool", run_tool,
+                   "calibration (default: the active tool calibration) or drawing (the tool's "
+                   "mounting drawing)")
+      ->check(CLI::IsMember({"calibration", "drawing"}));
+  run_execute->add_option("--blend", run_blend,
+                          "blended: the corner blend [mm], [0, 25] (default: a third of the "
+                          "poses' median spacing)");
+  run_execute->add_option("--approach", run_approach,
+                          "approach and retract distance along the tool's axis [mm], [5, 200] "
+                          "(default 30)");
+  run_execute->add_option("--rate", run_rate,
+                          "profiles per second of the measurement [Hz] (default: the speed over "
+                          "0.1 mm, within 10 to 250)");
+  run_execute->add_option("--edge-model", run_edge_model,
+                          "the edge model of the measurement: edgeModels/{id} or the id "
+                          "(default: the path's own)");
+  run_execute->add_option("--id", run_id, "run id ([a-z][a-z0-9-]*); default from the time");
+  run_execute->add_flag("--detach", run_detach,
+                        "start it detached from the lease (if the server allows it)");
+  run_execute->add_flag("--no-wait", run_no_wait,
+                        "print the operation at once (needs --detach or --lease-id)");
+  auto* run_show = runc->add_subcommand("show", "one run and its tracking error");
+  run_show->add_option("run", run_name, "runs/{id} or the id")->required();
+  run_show->add_flag("--samples", run_samples, "also print the tracking-error series");
+  run_show->add_option("--plot", run_plot,
+                       "draw the tracking error along the path to this PNG file");
+  auto* run_list = runc->add_subcommand("list", "runs, oldest first");
+  run_list->add_option("--path", run_list_path, "only the runs of this path: paths/{id} or the id");
+  auto* run_watch = runc->add_subcommand(
+      "watch", "print the running execution's tracking error as it is measured, until it ends");
+  run_watch->add_option("operation", run_operation,
+                        "the execution's operation: operations/{id} or the id (default: the "
+                        "one running)");
+
   try {
     cli.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -1019,6 +1093,29 @@ static int Run(int argc, char** argv) {
     request.set_table_background_id(part_id);
     return client.PartBackground(request, part_detach);
   }
+  if (*run_execute) {
+    // Without waiting, cellctl's own lease ends at once and with it an attached execution.
+    if (run_no_wait && !run_detach && options.lease_id.empty()) {
+      return Usage("--no-wait needs --detach or --lease-id (the execution ends with the lease)");
+    }
+    v1::ExecutePathRequest request;
+    request.set_run_id(run_id);
+    request.set_path(cellctl::PathName(run_path));
+    if (!run_localisation.empty()) {
+      request.set_localisation(cellctl::LocalisationName(run_localisation));
+    }
+    if (!run_mode.empty()) request.set_mode(*cellctl::MotionModeFromWord(run_mode));
+    if (!run_tool.empty()) request.set_tool(*cellctl::ToolSourceFromWord(run_tool));
+    request.set_speed_mm_per_s(run_speed);
+    request.set_blend_radius_mm(run_blend);
+    request.set_approach_mm(run_approach);
+    request.set_rate_hz(run_rate);
+    if (!run_edge_model.empty()) request.set_edge_model(cellctl::EdgeModelName(run_edge_model));
+    return client.RunExecute(request, !run_no_wait, run_detach);
+  }
+  if (*run_show) return client.RunShow(run_name, run_samples, run_plot);
+  if (*run_list) return client.RunList(run_list_path);
+  if (*run_watch) return client.RunWatch(run_operation);
   return kExitUsage;
 }
 

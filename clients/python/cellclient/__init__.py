@@ -47,6 +47,19 @@ Localisation (the reference part and the localisations need the lease and wait):
         print(found.localisation.part_pose, found.localisation.rms_mm)
         poses = cell.transfer_path("seam", found.localisation.name)  # T_base_feature
 
+Execution (the lease; ``execute_path`` waits for its operation unless ``wait=False``)::
+
+    from cellclient import plot_tracking_error
+
+    with CellClient() as cell:
+        with cell.lease():
+            result = cell.execute_path("seam", localisation=found.localisation.name,
+                                       speed_mm_per_s=10, progress=ProgressPrinter())
+        e = result.run.tracking_error
+        print(e.rms_mm, e.max_mm, e.p95_mm, e.covered_length_mm)
+        print([r.name for r in cell.list_runs("seam")])
+        plot_tracking_error(result.run, "seam.png")    # matplotlib
+
 The generated modules (``cell.v1.*_pb2``, ``google.rpc.*_pb2``, ``grpc_std.*``) come from the
 CMake target ``cell_proto_python``; put ``<build>/python`` on ``PYTHONPATH``.
 """
@@ -61,8 +74,10 @@ from .client import (
     localisation_name,
     make_key_area,
     make_pose,
+    operation_name,
     path_name,
     reference_part_name,
+    run_name,
     unpack_response,
 )
 from .errors import STATUS_DETAILS_KEY, CellError, status_code_from_number
@@ -71,6 +86,7 @@ from .path_export import PATH_EXPORT_FORMATS, POSE_COLUMNS, PoseRow, path_rows, 
 from .report import (
     ProgressPrinter,
     calibration_report,
+    plot_tracking_error,
     rpy_deg,
     standard_deviations,
     verification_report,
@@ -96,10 +112,13 @@ __all__ = [
     "localisation_name",
     "make_key_area",
     "make_pose",
+    "operation_name",
     "path_name",
     "path_rows",
+    "plot_tracking_error",
     "reference_part_name",
     "rpy_deg",
+    "run_name",
     "standard_deviations",
     "status_code_from_number",
     "unpack_response",

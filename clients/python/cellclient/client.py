@@ -19,6 +19,8 @@ from ._proto import (
     calibration_service_pb2_grpc,
     cell_service_pb2,
     cell_service_pb2_grpc,
+    execution_service_pb2,
+    execution_service_pb2_grpc,
     geometry_pb2,
     health_pb2,
     health_pb2_grpc,
@@ -47,6 +49,8 @@ DEFAULT_ADDRESS = "127.0.0.1:50051"
 PoseLike = Union["geometry_pb2.Pose", Sequence[float]]
 #: A position as a message or as the 3 numbers x, y, z [mm].
 VectorLike = Union["geometry_pb2.Vector3Mm", Sequence[float]]
+#: A path given in full: a ``GivenPath`` message, or its label and its poses T_base_feature.
+GivenPathLike = Union["execution_service_pb2.GivenPath", Tuple[str, Sequence[PoseLike]]]
 #: Called with each state of an operation while a blocking call waits for it (its
 #: ``metadata.stage`` and ``metadata.progress_percent``), e.g. a :class:`ProgressPrinter`.
 ProgressCallback = Callable[["operation_pb2.Operation"], None]
@@ -161,6 +165,28 @@ def reference_part_name(name_or_id: str) -> str:
 def localisation_name(name_or_id: str) -> str:
     """``"localisations/{id}"`` from a resource name (returned as is) or a bare id."""
     return name_or_id if "/" in name_or_id else f"localisations/{name_or_id}"
+
+
+def run_name(name_or_id: str) -> str:
+    """``"runs/{id}"`` from a resource name (returned as is) or a bare id."""
+    return name_or_id if "/" in name_or_id else f"runs/{name_or_id}"
+
+
+def operation_name(operation: Union[str, "operation_pb2.Operation"]) -> str:
+    """``"operations/{id}"`` from an ``Operation``, a resource name (returned as is) or a bare
+    id."""
+    if isinstance(operation, operation_pb2.Operation):
+        return operation.name
+    return operation if "/" in operation else f"operations/{operation}"
+
+
+def _given_path(value: GivenPathLike) -> "execution_service_pb2.GivenPath":
+    if isinstance(value, execution_service_pb2.GivenPath):
+        return value
+    label, poses = value
+    return execution_service_pb2.GivenPath(
+        label=label,
+        feature_poses=[_pose(p, f"given_path pose {i}") for i, p in enumerate(poses)])
 
 
 def make_key_area(
@@ -300,6 +326,7 @@ class CellClient:
         self._teaching = teaching_service_pb2_grpc.TeachingServiceStub(self._channel)
         self._localisation = localisation_service_pb2_grpc.LocalisationServiceStub(
             self._channel)
+        self._execution = execution_service_pb2_grpc.ExecutionServiceStub(self._channel)
         self._health = health_pb2_grpc.HealthStub(self._channel)
         self._lease: Optional[Lease] = None
 
@@ -1560,6 +1587,161 @@ class CellClient:
         return self.await_operation(
             operation, localisation_service_pb2.CaptureTableBackgroundResult, progress,
             timeout_s)
+
+    # -- ExecutionService ------------------------------------------------------------------
+
+    @_translate_errors
+    def _start_execution(self, request: Message, detach: bool) -> "operation_pb2.Operation":
+        # A given path can be many poses, and every target is checked for reach before the
+        # operation starts.
+        return self._execution.ExecutePath(
+            request, timeout=self.timeout_s + 30.0,
+            metadata=self._command_metadata(detach)).operation
+
+    def execute_path(
+        self,
+        path: Optional[str] = None,
+        *,
+        given_path: Optional[GivenPathLike] = None,
+        localisation: Optional[str] = None,
+        speed_mm_per_s: float = 0.0,
+        mode: Union[int, str, None] = None,
+        tool: Union[int, str, None] = None,
+        blend_radius_mm: float = 0.0,
+        approach_mm: float = 0.0,
+        rate_hz: float = 0.0,
+        edge_model: Optional[str] = None,
+        run_id: str = "",
+        wait: bool = True,
+        progress: Optional[ProgressCallback] = None,
+        detach: bool = False,
+        timeout_s: Optional[float] = None,
+    ) -> Union["execution_service_pb2.ExecutePathResult", "operation_pb2.Operation"]:
+        """Executes a path with the tool while the laser, looking ahead of it, measures the
+        tracking error, and (``wait``) waits for it. Needs the lease and an active laser
+        calibration; the run (``runs/{id}``) is stored whatever its end once the tool moved.
+
+        Exactly one of ``path``, a taught path (name or id), and ``given_path``, a path given in
+        full: a ``GivenPath`` or ``(label, poses)``, the poses T_base_feature (messages or 7
+        numbers each; 2 to 100000, at most 50 mm apart), in the base frame.
+
+        The other arguments are ``ExecutePathRequest``'s (0, empty and None mean the server's
+        defaults): ``localisation`` (name or id) moves a taught path onto that localised part
+        (not with a given path); ``speed_mm_per_s`` of the tool tip (0, 100] (10); ``mode``
+        ``"BLENDED"`` (default) or ``"POINT_TO_POINT"`` (also ``"point-to-point"``); ``tool``
+        ``"CALIBRATION"`` (default: the active tool calibration) or ``"DRAWING"``;
+        ``blend_radius_mm`` [0, 25] (a third of the poses' median spacing, at most 3 mm);
+        ``approach_mm`` [5, 200] (30); ``rate_hz`` of the measurement (the speed over 0.1 mm,
+        within [10, 250]); ``edge_model`` (name or id; None: the path's own); ``run_id``
+        ``[a-z][a-z0-9-]{0,62}`` (empty: ``"run-"`` and the time). ``progress``, ``detach`` and
+        ``timeout_s`` as in :meth:`await_operation`; an interrupted wait cancels the execution.
+
+        Returns, with ``wait``, the result: the stored ``run`` with its samples (the tracking
+        error along the path, ordered by ``s_mm``) and its ``tracking_error`` summary, and the
+        ``profile_count``, ``located_count`` and ``unpaired_count``; without, the
+        ``execute_path`` operation at once (its response an ``ExecutePathResult``: follow it with
+        :meth:`stream_tracking_error` and :meth:`await_operation`, inside the lease's block unless
+        ``detach``).
+
+        Raises:
+            ValueError: neither or both of ``path`` and ``given_path``.
+            CellError: INVALID_ARGUMENT naming the field, before anything moves; NOT_FOUND for
+                an unknown path, localisation or edge model; FAILED_PRECONDITION without the
+                lease (``LEASE_REQUIRED``), without a laser or tool calibration, for a path out
+                of reach (``PATH_UNREACHABLE``, naming the first unreachable pose); ABORTED when
+                a device is busy; CANCELLED.
+        """
+        if (path is None) == (given_path is None):
+            raise ValueError("give exactly one of path and given_path")
+        request = execution_service_pb2.ExecutePathRequest(
+            run_id=run_id,
+            localisation=localisation_name(localisation) if localisation else "",
+            mode=_enum(execution_service_pb2.MotionMode, "MOTION_MODE_", _words(mode, {}) or 0),
+            speed_mm_per_s=speed_mm_per_s,
+            tool=_enum(execution_service_pb2.ToolSource, "TOOL_SOURCE_", _words(tool, {}) or 0),
+            blend_radius_mm=blend_radius_mm, approach_mm=approach_mm, rate_hz=rate_hz,
+            edge_model=edge_model_name(edge_model) if edge_model else "")
+        if path is not None:
+            request.path = path_name(path)
+        else:
+            request.given_path.CopyFrom(_given_path(given_path))  # type: ignore[arg-type]
+        operation = self._start_execution(request, detach)
+        if not wait:
+            return operation
+        return self.await_operation(
+            operation, execution_service_pb2.ExecutePathResult, progress, timeout_s)
+
+    @_translate_errors
+    def get_run(self, name: str, include_samples: bool = False) -> "execution_service_pb2.Run":
+        """The run ``name`` (``"runs/{id}"`` or the id): what was executed with what, how it
+        ended and its ``tracking_error`` summary; with ``include_samples`` also its series
+        (``samples``, ordered by ``s_mm``)."""
+        request = execution_service_pb2.GetRunRequest(
+            name=run_name(name), include_samples=include_samples)
+        timeout = self.timeout_s + (30.0 if include_samples else 0.0)
+        return self._execution.GetRun(request, timeout=timeout).run
+
+    def iter_runs(
+        self, path: Optional[str] = None, page_size: int = 0
+    ) -> Iterator["execution_service_pb2.Run"]:
+        """Yields the runs, oldest first (without their series), optionally only those of
+        ``path`` (name or id), fetching further pages as needed.
+
+        Args:
+            page_size: Runs per request, 1 to 1000; 0 lets the server choose (50).
+        """
+        request = execution_service_pb2.ListRunsRequest(
+            path=path_name(path) if path else "", page_size=page_size)
+        while True:
+            try:
+                page = self._execution.ListRuns(request, timeout=self.timeout_s)
+            except grpc.RpcError as exc:
+                raise CellError.from_rpc_error(exc) from None
+            yield from page.runs
+            if not page.next_page_token:
+                return
+            request.page_token = page.next_page_token
+
+    def list_runs(
+        self, path: Optional[str] = None, page_size: int = 0
+    ) -> List["execution_service_pb2.Run"]:
+        """All runs (of ``path``), oldest first, following page tokens; see
+        :meth:`iter_runs`."""
+        return list(self.iter_runs(path=path, page_size=page_size))
+
+    def stream_tracking_error(
+        self,
+        operation: Union[str, "operation_pb2.Operation", None] = None,
+        timeout_s: Optional[float] = None,
+    ) -> Iterator["execution_service_pb2.StreamTrackingErrorResponse"]:
+        """Yields the running execution's tracking error as it is measured: each response has
+        the ``samples`` measured since the last (every sample once, in order of ``s_mm``), the
+        arc length the tool reached (``tool_s_mm``) and the ``path_length_mm``. It ends when the
+        execution ends. Breaking out of the loop or closing the generator cancels the stream.
+
+        The call starts at the first ``next()``; the server sends every sample from the
+        execution's start, so nothing is missed by starting it after :meth:`execute_path`
+        returned its operation.
+
+        Args:
+            operation: The execution's operation (an ``Operation``, its name or its id); None:
+                the one running.
+            timeout_s: Deadline of the whole stream; None streams without one.
+
+        Raises:
+            CellError: NOT_FOUND (``NO_EXECUTION_RUNNING``) when no execution runs or the
+                operation is not a running one; INVALID_ARGUMENT for a malformed name.
+        """
+        named = "" if operation is None or operation == "" else operation_name(operation)
+        request = execution_service_pb2.StreamTrackingErrorRequest(operation=named)
+        stream = self._execution.StreamTrackingError(request, timeout=timeout_s)
+        try:
+            for message in stream:
+                yield message
+        except grpc.RpcError as exc:
+            raise CellError.from_rpc_error(exc) from None
+        finally:
+            stream.cancel()  # no-op once the stream has ended
 
     # -- SimService (the mock cell only) --------------------------------------------------
 

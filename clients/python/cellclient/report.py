@@ -1,21 +1,26 @@
-"""Text for people: an operation's progress while a call waits, and calibration reports.
+"""For people: an operation's progress while a call waits, calibration reports, and the plot
+of a run's tracking error.
 
 The same forms as ``cellctl``'s::
 
-    from cellclient import CellClient, ProgressPrinter, calibration_report
+    from cellclient import CellClient, ProgressPrinter, calibration_report, plot_tracking_error
 
     with CellClient() as cell, cell.lease():
         result = cell.calibrate_laser(progress=ProgressPrinter())
         print(calibration_report(result.calibration))
+        run = cell.execute_path("seam", speed_mm_per_s=10, progress=ProgressPrinter()).run
+    plot_tracking_error(run, "tracking-error.png")   # needs matplotlib
 """
 
 from __future__ import annotations
 
 import math
+import os
+import statistics
 import sys
-from typing import IO, List, Optional, Sequence, Tuple
+from typing import IO, List, Optional, Sequence, Tuple, Union
 
-from ._proto import calibration_service_pb2, geometry_pb2, operation_pb2
+from ._proto import calibration_service_pb2, execution_service_pb2, geometry_pb2, operation_pb2
 
 _KIND_WORDS = {
     calibration_service_pb2.CALIBRATION_KIND_LASER: "laser",
@@ -178,3 +183,98 @@ def verification_report(r: "calibration_service_pb2.VerifyCalibrationResult") ->
     lines += _figures(r.figures)
     lines.append(f"summary        {r.summary}")
     return "\n".join(lines)
+
+
+_RUN_STATUS_WORDS = {
+    execution_service_pb2.RUN_STATUS_SUCCEEDED: "succeeded",
+    execution_service_pb2.RUN_STATUS_FAILED: "failed",
+    execution_service_pb2.RUN_STATUS_CANCELLED: "cancelled",
+}
+_MOTION_MODE_WORDS = {
+    execution_service_pb2.MOTION_MODE_BLENDED: "blended",
+    execution_service_pb2.MOTION_MODE_POINT_TO_POINT: "point-to-point",
+}
+_TOOL_SOURCE_WORDS = {
+    execution_service_pb2.TOOL_SOURCE_CALIBRATION: "calibration",
+    execution_service_pb2.TOOL_SOURCE_DRAWING: "drawing",
+}
+
+
+def _segments(samples: Sequence["execution_service_pb2.TrackingErrorSample"]
+              ) -> List[Tuple[List[float], List[float]]]:
+    """The samples as (s, error) runs, split where two are more than ten times the median
+    spacing apart: a gap in the series is drawn as one, not bridged."""
+    steps = [abs(b.s_mm - a.s_mm) for a, b in zip(samples, samples[1:])]
+    max_gap = 10.0 * statistics.median(steps) if steps else 0.0
+    segments: List[Tuple[List[float], List[float]]] = []
+    for i, sample in enumerate(samples):
+        if i == 0 or (max_gap > 0.0 and abs(sample.s_mm - samples[i - 1].s_mm) > max_gap):
+            segments.append(([], []))
+        segments[-1][0].append(sample.s_mm)
+        segments[-1][1].append(sample.error_mm)
+    return segments
+
+
+def plot_tracking_error(
+    run: "execution_service_pb2.Run",
+    file: Union[str, "os.PathLike[str]", IO[bytes]],
+) -> None:
+    """Draws the run's tracking error along the path (as the paper's Fig. 8 and 9) as a PNG
+    into ``file`` (a path or a binary file object), as ``cellctl run show --plot`` does: x the
+    arc length s [mm] from 0 to the path's length, y the error [mm] from 0, the samples as a
+    line broken where they have a gap (the look-ahead stretch at the start has none), the
+    title with the run, what was executed, the RMS and the max, and a second line with p95,
+    the samples, the covered length, the speed and the status.
+
+    ``run`` must carry its samples (:meth:`CellClient.get_run` with ``include_samples``, or an
+    ``ExecutePathResult``'s run); without any the plot says so.
+
+    Needs matplotlib (Debian's ``python3-matplotlib``), imported here only, so the rest of the
+    client works without it; it draws with the Agg backend on a figure of its own (no pyplot,
+    no change of the process's backend).
+
+    Raises:
+        ImportError: matplotlib is missing.
+        OSError: the file cannot be written.
+    """
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:
+        raise ImportError(
+            "plot_tracking_error needs matplotlib (Debian: apt-get install python3-matplotlib)"
+        ) from exc
+
+    e = run.tracking_error
+    executed = run.path or f'given path "{run.given_path_label}"'
+    title = (f"Tracking error, {run.name} ({executed}): RMS {e.rms_mm:.4f} mm, "
+             f"max {e.max_mm:.4f} mm")
+    subtitle = (f"p95 {e.p95_mm:.4f} mm, {e.sample_count} samples covering "
+                f"{e.covered_length_mm:.1f} of {run.path_length_mm:.1f} mm; "
+                f"{_MOTION_MODE_WORDS.get(run.mode, 'unspecified')} at "
+                f"{run.speed_mm_per_s:.1f} mm/s, tool from "
+                f"{_TOOL_SOURCE_WORDS.get(run.tool, 'unspecified')}; "
+                f"{_RUN_STATUS_WORDS.get(run.status, 'unspecified')}")
+
+    figure = Figure(figsize=(9.6, 5.4), dpi=100)
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    for s, error in _segments(list(run.samples)):
+        if len(s) == 1:
+            axes.plot(s, error, "o", color="tab:blue", markersize=3)
+        else:
+            axes.plot(s, error, color="tab:blue", linewidth=1.2)
+    if not run.samples:
+        note = ("the samples were not fetched (get_run include_samples)" if e.sample_count
+                else "no tracking-error samples in this run")
+        axes.text(0.5, 0.5, note, transform=axes.transAxes, ha="center", va="center",
+                  color="grey")
+    right = run.path_length_mm if run.path_length_mm > 0 else None
+    axes.set_xlim(left=0.0, right=right)
+    axes.set_ylim(bottom=0.0)
+    axes.set_xlabel("arc length s [mm]")
+    axes.set_ylabel("tracking error [mm]")
+    axes.set_title(f"{title}\n{subtitle}", loc="left", fontsize=9.5)
+    axes.grid(True, color="0.9")
+    figure.tight_layout()
+    figure.savefig(file, format="png")

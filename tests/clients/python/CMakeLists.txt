@@ -14,3 +14,8 @@ cell_add_pytest(python_teaching "${CMAKE_CURRENT_SOURCE_DIR}/test_teaching.py" T
 # transfer_path and capture_table_background, and cellctl part (teach-reference, localise, show,
 # list, delete, transfer, background), on a mock cell 20 times faster than real time.
 cell_add_pytest(python_localisation "${CMAKE_CURRENT_SOURCE_DIR}/test_localisation.py" TIMEOUT 600)
+# The execution clients: the Python client's execute_path (waited for, or streamed with
+# stream_tracking_error), get_run, list_runs and plot_tracking_error, and cellctl run (execute,
+# show --plot, list, watch), on a mock cell 20 times faster than real time (mockcell.py, shared
+# with test_localisation.py).
+cell_add_pytest(python_execution "${CMAKE_CURRENT_SOURCE_DIR}/test_execution.py" TIMEOUT 600)
