@@ -503,18 +503,19 @@ MockCellConfig LoadMockCellConfig(const std::filesystem::path& path) {
 }
 
 std::vector<MockCameraConfig> DefaultMockCameras() {
-  // The tool-tip calibration area: a point the arm reaches with the tool pointing down and
-  // tilted by tens of degrees either way; the two tool cameras look at it level, 90 deg apart.
-  const Eigen::Vector3d area(400.0, -250.0, 200.0);
+  // The tool-tip calibration area: beside the tooling ball, one look-ahead (20 mm along -x)
+  // from its centre, where the tool tip is when the laser looks at the ball; the two tool
+  // cameras look at it 400 mm away from 20 mm above, 90 deg apart.
+  const Eigen::Vector3d area(330.0, -250.0, 60.0);
   MockCameraConfig a;
   a.id = "tool_a";
-  a.eye_mm = Eigen::Vector3d(800.0, -250.0, 220.0);
+  a.eye_mm = area + Eigen::Vector3d(400.0, 0.0, 20.0);
   a.look_at_mm = area;
   a.settings.view = SimCameraView::kToolSilhouette;
   a.settings.initial_ptz.zoom = 2.0;
   MockCameraConfig b = a;
   b.id = "tool_b";
-  b.eye_mm = Eigen::Vector3d(400.0, 150.0, 220.0);
+  b.eye_mm = area + Eigen::Vector3d(0.0, 400.0, 20.0);
   MockCameraConfig overhead;
   overhead.id = "overhead";
   overhead.eye_mm = Eigen::Vector3d(450.0, 0.0, 1000.0);

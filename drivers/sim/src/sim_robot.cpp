@@ -493,7 +493,7 @@ ReachabilityResult SimRobot::CheckPath(const JointVector& start, std::span<const
   ReachabilityResult result;
   try {
     CheckPathArguments(T_base_tool, motion, "CheckPath");
-    const ReachabilityResult joints = nominal_.CheckJoints(start);
+    ReachabilityResult joints = nominal_.CheckJoints(start);
     if (!joints.reachable) return joints;
     (void)PlanPath(start, T_base_tool, motion);
   } catch (const DriverError& e) {

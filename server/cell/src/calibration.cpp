@@ -1,6 +1,7 @@
 // What the calibration procedures share: their motions and sweeps, the ids and the storing of
 // their results, activation, and the re-check (docs/calibration.md).
 
+#include <algorithm>
 #include <cmath>
 #include <thread>
 
@@ -29,6 +30,25 @@ Eigen::Matrix3d ReferenceFlangeOrientation() {
   R.col(1) = -Eigen::Vector3d::UnitY();
   R.col(2) = -Eigen::Vector3d::UnitZ();
   return R;
+}
+
+std::vector<Eigen::Matrix3d> CalibrationOrientations(int count, double max_tilt_rad) {
+  const Eigen::Matrix3d R_ref = ReferenceFlangeOrientation();
+  const auto tilt = [&](double axis_deg) -> Eigen::Matrix3d {
+    const double a = DegToRad(axis_deg);
+    return Eigen::AngleAxisd(max_tilt_rad, Eigen::Vector3d(std::cos(a), std::sin(a), 0.0))
+               .toRotationMatrix() *
+           R_ref;
+  };
+  const auto turn = [&](double deg) -> Eigen::Matrix3d {
+    return Eigen::AngleAxisd(DegToRad(deg), Eigen::Vector3d::UnitZ()).toRotationMatrix() * R_ref;
+  };
+  const std::vector<Eigen::Matrix3d> all{tilt(0.0),   tilt(90.0),   turn(90.0),  tilt(180.0),
+                                         tilt(270.0), turn(-90.0),  turn(45.0),  turn(-45.0),
+                                         tilt(45.0),  tilt(135.0),  tilt(225.0), tilt(315.0),
+                                         turn(135.0), turn(-135.0), turn(180.0)};
+  const auto n = static_cast<std::size_t>(std::clamp(count, 0, kMaxCalibrationOrientations));
+  return {all.begin(), all.begin() + static_cast<std::ptrdiff_t>(n)};
 }
 
 void Cell::WaitCellTime(OperationContext& context, CellDuration duration, const std::string& what) {

@@ -32,27 +32,6 @@ constexpr double kLocateMarginMm = 14.0;
 // this from the drawing [deg]: the ball then sat some 2 mm away from its planned place.
 constexpr double kReplanDeg = 1.0;
 
-// The flange orientations of the translation stage after the reference: tilts of the laser's
-// view (about horizontal axes through the ball) and turns about the vertical (the headings a
-// path takes), in an order that keeps any prefix well conditioned.
-std::vector<Eigen::Matrix3d> TranslationOrientations(int count, double max_tilt_rad) {
-  const Eigen::Matrix3d R_ref = ReferenceFlangeOrientation();
-  const auto tilt = [&](double axis_deg) -> Eigen::Matrix3d {
-    const double a = DegToRad(axis_deg);
-    return Eigen::AngleAxisd(max_tilt_rad, Eigen::Vector3d(std::cos(a), std::sin(a), 0.0))
-               .toRotationMatrix() *
-           R_ref;
-  };
-  const auto turn = [&](double deg) -> Eigen::Matrix3d {
-    return Eigen::AngleAxisd(DegToRad(deg), Eigen::Vector3d::UnitZ()).toRotationMatrix() * R_ref;
-  };
-  const std::vector<Eigen::Matrix3d> all{tilt(0.0),   tilt(90.0),   turn(90.0),  tilt(180.0),
-                                         tilt(270.0), turn(-90.0),  turn(45.0),  turn(-45.0),
-                                         tilt(45.0),  tilt(135.0),  tilt(225.0), tilt(315.0),
-                                         turn(135.0), turn(-135.0), turn(180.0)};
-  return {all.begin(), all.begin() + std::min<std::size_t>(all.size(), count - 1)};
-}
-
 // The flange poses of a sweep that takes the ball's centre through the laser frame from
 // (+margin, y, z) to (-margin, y, z): the laser moves along its +x over the ball.
 std::pair<Eigen::Isometry3d, Eigen::Isometry3d> PlanSweep(const Eigen::Vector3d& ball,
@@ -126,7 +105,7 @@ OperationSnapshot Cell::StartCalibrateLaser(const LaserCalibrationRequest& reque
   Robot& arm = hardware_->robot();
   const Eigen::Matrix3d R_ref = ReferenceFlangeOrientation();
   std::vector<Eigen::Matrix3d> plan_orientations{R_ref};
-  for (const auto& R : TranslationOrientations(request.orientations, request.max_tilt_rad)) {
+  for (const auto& R : CalibrationOrientations(request.orientations - 1, request.max_tilt_rad)) {
     plan_orientations.push_back(R);
   }
   for (const Eigen::Matrix3d& R_laser : plan_orientations) {

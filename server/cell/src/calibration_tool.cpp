@@ -187,8 +187,10 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
       fmt::format("small_rotation_deg must be 1 to 10, got {}",
                   RadToDeg(request.small_rotation_rad)));
   internal::CheckRange(
-      request.large_rotations >= 3 && request.large_rotations <= 24, "large_rotations",
-      fmt::format("large_rotations must be 3 to 24, got {}", request.large_rotations));
+      request.large_rotations >= 3 && request.large_rotations <= kMaxCalibrationOrientations,
+      "large_rotations",
+      fmt::format("large_rotations must be 3 to {}, got {}", kMaxCalibrationOrientations,
+                  request.large_rotations));
   internal::CheckRange(
       request.large_rotation_rad >= DegToRad(10.0) && request.large_rotation_rad <= DegToRad(45.0),
       "large_rotation_deg",
@@ -221,19 +223,18 @@ OperationSnapshot Cell::StartCalibrateTool(const ToolCalibrationRequest& request
         .toRotationMatrix();
   };
   std::vector<Eigen::Matrix3d> coarse;
-  std::vector<Eigen::Matrix3d> fine;
   coarse.reserve(static_cast<std::size_t>(request.small_rotations));
-  fine.reserve(static_cast<std::size_t>(request.large_rotations));
   for (int k = 0; k < request.small_rotations; ++k) {
     coarse.push_back(rotation(360.0 * k / request.small_rotations, request.small_rotation_rad) *
                      R_ref);
   }
-  for (int k = 0; k < request.large_rotations; ++k) {
-    // Alternate full and half tilts so the poses do not all lie on one cone.
-    const double angle = (k % 2 == 0 ? 1.0 : 0.5) * request.large_rotation_rad;
-    fine.push_back(rotation(360.0 * k / request.large_rotations + 22.5, angle) * R_ref);
-  }
-  for (const auto* set : {&coarse, &fine}) {
+  // The laser calibration's orientations: with the station beside the ball, the flange goes
+  // through (nearly) the poses ball matching used, and both calibrations absorb the same arm
+  // error (docs/calibration.md "Where the calibrations are made").
+  const std::vector<Eigen::Matrix3d> fine =
+      CalibrationOrientations(request.large_rotations, request.large_rotation_rad);
+  for (const std::vector<Eigen::Matrix3d>* set :
+       std::initializer_list<const std::vector<Eigen::Matrix3d>*>{&coarse, &fine}) {
     for (const Eigen::Matrix3d& R : *set) {
       const Eigen::Isometry3d T = FlangeFor(R, station, X0.translation());
       arm.CheckReachable(Pose::FromIsometry(T * arm.tool().ToIsometry())).ThrowIfUnreachable();
@@ -395,19 +396,41 @@ VerifyCalibrationResult Cell::VerifyTool(OperationContext& context,
   }
   const Eigen::Vector3d tip = calibration.T_wrist_x->position_mm;
   ToolServo servo = MakeToolServo(context);
-  const Eigen::Matrix3d R_ref = ReferenceFlangeOrientation();
-  const std::vector<Eigen::Matrix3d> orientations{
-      R_ref, Eigen::AngleAxisd(DegToRad(15.0), Eigen::Vector3d::UnitX()).toRotationMatrix() * R_ref,
-      Eigen::AngleAxisd(DegToRad(15.0), Eigen::Vector3d::UnitY()).toRotationMatrix() * R_ref};
+  // The calibration's own servoed flange poses where it has them (the reference and the first
+  // two of its final rotations): there the tip sat on the reference pixels, and the arm is back
+  // in the same joints, so what the cameras see now is what moved on the tool, without the
+  // arm's orientation-dependent error. Older records: the reference and two 15 degree tilts.
+  std::vector<Eigen::Isometry3d> flanges;
+  {
+    const storage::CalibrationPose* reference_pose = nullptr;
+    std::vector<const storage::CalibrationPose*> fine;
+    for (const storage::CalibrationPose& p : calibration.report.poses) {
+      if (p.stage == "coarse" && reference_pose == nullptr) reference_pose = &p;
+      if (p.stage == "fine" && fine.size() < 2) fine.push_back(&p);
+    }
+    if (reference_pose != nullptr && fine.size() == 2) {
+      for (const storage::CalibrationPose* p : {reference_pose, fine[0], fine[1]}) {
+        flanges.push_back(p->T_base_wrist.ToIsometry());
+      }
+    } else {
+      const Eigen::Matrix3d R_ref = ReferenceFlangeOrientation();
+      for (const Eigen::Matrix3d& R :
+           {R_ref,
+            Eigen::Matrix3d(Eigen::AngleAxisd(DegToRad(15.0), Eigen::Vector3d::UnitX()) * R_ref),
+            Eigen::Matrix3d(Eigen::AngleAxisd(DegToRad(15.0), Eigen::Vector3d::UnitY()) * R_ref)}) {
+        flanges.push_back(FlangeFor(R, point, tip));
+      }
+    }
+  }
   VerifyCalibrationResult result;
   result.calibration_id = calibration.id;
   result.kind = calibration.kind;
   result.tolerance_mm = tolerance_mm;
   std::vector<Eigen::Vector3d> offsets;
-  for (std::size_t j = 0; j < orientations.size(); ++j) {
-    context.ReportProgress(fmt::format("pose {} of {}", j + 1, orientations.size()),
-                           90.0 * static_cast<double>(j) / orientations.size());
-    const Eigen::Isometry3d T = FlangeFor(orientations[j], point, tip);
+  for (std::size_t j = 0; j < flanges.size(); ++j) {
+    context.ReportProgress(fmt::format("pose {} of {}", j + 1, flanges.size()),
+                           90.0 * static_cast<double>(j) / flanges.size());
+    const Eigen::Isometry3d& T = flanges[j];
     if (j == 0) {
       ApproachWrist(context, T, 30.0);
     } else {
@@ -416,7 +439,7 @@ VerifyCalibrationResult Cell::VerifyTool(OperationContext& context,
     WaitCellTime(context, robot_settle_time(), "the re-check");
     // Where the tip is against where the calibration put it, in the flange frame.
     const Eigen::Vector3d moved = PixelsToMm(J, servo.Detect() - reference);
-    offsets.push_back(orientations[j].transpose() * moved);
+    offsets.push_back(T.linear().transpose() * moved);
     result.figures.push_back({fmt::format("pose_{}_drift_mm", j + 1), moved.norm()});
   }
   MoveWristTo(context, Eigen::Translation3d(0.0, 0.0, 30.0) * servo.Flange(), true, 50.0,

@@ -293,8 +293,9 @@ OperationSnapshot Cell::StartExecutePath(const ExecuteRequest& request,
       return (a - to_approach.joints).norm() < (b - to_approach.joints).norm();
     });
     std::vector<Pose> along;
-    for (std::size_t i = 1; i < targets.size(); ++i)
+    for (std::size_t i = 1; i < targets.size(); ++i) {
       along.push_back(Pose::FromIsometry(targets[i]));
+    }
     if (nearest != firsts.end()) {
       const ReachabilityResult follows = arm.CheckPath(*nearest, along, motion);
       if (!follows.reachable) throw unreachable("the path", follows.message);

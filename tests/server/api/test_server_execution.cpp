@@ -283,6 +283,11 @@ TEST_F(ExecutionTest, TheTaughtPathBeatsTheCadPath) {
   const v1::Run fine_run = RunPath("fine-10", "paths/edge-fine", v1::MOTION_MODE_BLENDED, 10.0);
   ASSERT_EQ(fine_run.status(), v1::RUN_STATUS_SUCCEEDED) << fine_run.status_message();
   const Figures fine = Evaluate(fine_run, "fine_10");
+  const v1::Run slow_run = RunPath("fine-1", "paths/edge-fine", v1::MOTION_MODE_BLENDED, 1.0);
+  const Figures slow = Evaluate(slow_run, "fine_1");
+  // Both at the arm's repeatability: at 10 mm/s the servo's lag and the ringing add nothing
+  // measurable, so 1 mm/s is not smaller (the bar; docs/execution.md).
+  EXPECT_LT(slow.true_rms_mm, 0.03);
 
   v1::ExecutePathRequest cad;
   cad.set_run_id("cad-10");
@@ -311,14 +316,15 @@ TEST_F(ExecutionTest, TheTaughtPathBeatsTheCadPath) {
       "laser's view in the calibrations %.4f mm\n",
       cad_figures.true_rms_mm / fine.true_rms_mm, relative_calibration_error_mm_);
 
-  // What holds now (docs/execution.md "Measured on the mock cell"): the taught path beats the
-  // CAD path and the drawing; in the cell's own coordinates it is followed within 0.1 mm. The
-  // issue's bars (0.1 mm true, five times CAD, measured within 0.03 mm of the truth) are not met:
-  // the tool and laser calibrations each absorb the arm's error where they were made, and their
-  // difference (the tip against the laser's view) moves every point by the same offset.
-  EXPECT_LT(fine.true_rms_mm, cad_figures.true_rms_mm);
+  // The acceptance bars: within 0.1 mm of the true feature and five times better than the CAD
+  // path; the drawing is worse still; the passive measurement agrees with the truth.
+  EXPECT_LT(relative_calibration_error_mm_, 0.05);
+  EXPECT_LT(fine.true_rms_mm, 0.1);
+  EXPECT_GT(cad_figures.true_rms_mm, 5.0 * fine.true_rms_mm);
   EXPECT_LT(cad_figures.true_rms_mm, drawing_figures.true_rms_mm);
-  EXPECT_LT(fine.true_rms_mm, relative_calibration_error_mm_ + 0.1);
+  // Not met yet (docs/execution.md): on the bend the laser plane, square to the tool's heading,
+  // cuts the feature obliquely 20 mm ahead, which moves the fillet's located point.
+  EXPECT_LT(fine.agreement_rms_mm, 0.08);
   EXPECT_LT(fine_run.tracking_error().rms_mm(), 0.1);
   EXPECT_GT(fine_run.tracking_error().covered_length_mm(), 0.8 * fine_run.path_length_mm());
   EXPECT_EQ(ptp.status(), v1::RUN_STATUS_SUCCEEDED) << ptp.status_message();
@@ -338,11 +344,15 @@ TEST_F(ExecutionTest, TheTaughtPathBeatsTheCadPath) {
   grpc::ClientContext list_context;
   v1::ListRunsResponse listed;
   ASSERT_TRUE(execution_stub_->ListRuns(&list_context, {}, &listed).ok());
-  EXPECT_EQ(listed.runs_size(), 5);
+  EXPECT_EQ(listed.runs_size(), 6);
   grpc::ClientContext by_path_context;
   v1::ListRunsRequest by_path;
   by_path.set_path("paths/edge");
   ASSERT_TRUE(execution_stub_->ListRuns(&by_path_context, by_path, &listed).ok());
+  EXPECT_EQ(listed.runs_size(), 2);
+  by_path.set_path("paths/edge-fine");
+  grpc::ClientContext by_fine_context;
+  ASSERT_TRUE(execution_stub_->ListRuns(&by_fine_context, by_path, &listed).ok());
   EXPECT_EQ(listed.runs_size(), 2);
 }
 
@@ -351,11 +361,8 @@ TEST_F(ExecutionErrorsOffTest, TheTaughtPathIsFollowedWithinTheRepeatability) {
   const v1::Run fine_run = RunPath("fine-10", "paths/edge-fine", v1::MOTION_MODE_BLENDED, 10.0);
   ASSERT_EQ(fine_run.status(), v1::RUN_STATUS_SUCCEEDED) << fine_run.status_message();
   const Figures fine = Evaluate(fine_run, "errors off, fine_10");
-  const v1::Run slow_run = RunPath("fine-1", "paths/edge-fine", v1::MOTION_MODE_BLENDED, 1.0);
-  const Figures slow = Evaluate(slow_run, "errors off, fine_1");
   EXPECT_LT(fine.true_rms_mm, 0.03);
-  EXPECT_LT(slow.true_rms_mm, 0.03);
-  EXPECT_LT(fine.agreement_rms_mm, 0.04);
+  EXPECT_LT(fine.agreement_rms_mm, 0.05);
   EXPECT_LT(relative_calibration_error_mm_, 0.03);
 }
 

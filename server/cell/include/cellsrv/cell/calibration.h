@@ -29,8 +29,10 @@ struct CalibrationSetup {
   /// The tooling ball's centre [mm], within 10 mm.
   Eigen::Vector3d ball_center_mm = Eigen::Vector3d(350.0, -250.0, 60.0);
   double ball_diameter_mm = 25.4;  ///< [mm]
-  /// Where to bring the tool tip so that both tool cameras see it [mm], within 5 mm.
-  Eigen::Vector3d tool_station_mm = Eigen::Vector3d(400.0, -250.0, 200.0);
+  /// Where to bring the tool tip so that both tool cameras see it [mm], within 5 mm. Beside the
+  /// ball, one look-ahead behind its centre (the laser's view of the ball minus the tool tip, at
+  /// the reference orientation): the tool's calibration poses are then ball matching's.
+  Eigen::Vector3d tool_station_mm = Eigen::Vector3d(330.0, -250.0, 60.0);
   /// The two tool cameras and the overhead camera (driver ids).
   std::string tool_camera_a = "tool_a";
   std::string tool_camera_b = "tool_b";
@@ -50,6 +52,15 @@ struct CalibrationSetup {
 /// straight down (flange z along -Z of the base), the flange's x (the direction of travel, the
 /// laser's sweep direction) along +X of the base.
 Eigen::Matrix3d ReferenceFlangeOrientation();
+
+/// The flange orientations both calibrations turn through after the reference (ball matching's
+/// translation stage about the ball, the tool's final rotations about its tip): tilts of the view
+/// by `max_tilt_rad` about horizontal axes and turns about the vertical (the headings a path
+/// takes), in an order that keeps any prefix well conditioned; the first `count` (at most
+/// kMaxCalibrationOrientations). One set for both, so that both absorb the same part of the
+/// arm's absolute error (docs/calibration.md "Where the calibrations are made").
+inline constexpr int kMaxCalibrationOrientations = 15;
+std::vector<Eigen::Matrix3d> CalibrationOrientations(int count, double max_tilt_rad);
 
 struct LaserCalibrationRequest {
   std::string calibration_id;  ///< Empty: generated.
@@ -97,8 +108,10 @@ struct ToolCalibrationRequest {
   std::optional<Pose> initial_T_wrist_tool;
   int small_rotations = 4;                     ///< 3 to 12.
   double small_rotation_rad = DegToRad(5.0);   ///< [1, 10 deg].
-  int large_rotations = 8;                     ///< 3 to 24.
-  double large_rotation_rad = DegToRad(30.0);  ///< [10, 45 deg].
+  /// The final rotations about the tip: CalibrationOrientations(large_rotations,
+  /// large_rotation_rad), the laser calibration's set.
+  int large_rotations = 8;                     ///< 3 to kMaxCalibrationOrientations.
+  double large_rotation_rad = DegToRad(15.0);  ///< [10, 45 deg].
   double servo_tolerance_px = 0.1;             ///< [0.02, 2].
   bool keep_current = false;                   ///< Store without activating or SetTool.
 };
