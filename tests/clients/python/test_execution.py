@@ -277,14 +277,14 @@ def test_plot_tracking_error_of_a_synthetic_run(tmp_path: Path) -> None:
 
 def test_stream_tracking_error_during_an_execution(taught: Taught, cell: CellClient) -> None:
     """A second execution, not waited for: the Python client's stream and `cellctl run watch`
-    both see every sample once, in order, and end with it. The simulated clock is paused from
-    just after the start until both readers are connected, so that the execution cannot end
-    before they are."""
+    both see every sample once, in order, and end with it. The simulated clock is paused before
+    the start until both readers are connected, so that the execution cannot end before they are
+    (on a busy machine it could between its start and a pause after it)."""
     with cell.lease("test-execution-stream"):
-        operation = cell.execute_path("fine", run_id="fine-streamed",
-                                      speed_mm_per_s=SPEED_MM_PER_S, wait=False)
         cell.set_sim_clock(real_time_factor=0.0)
         try:
+            operation = cell.execute_path("fine", run_id="fine-streamed",
+                                          speed_mm_per_s=SPEED_MM_PER_S, wait=False)
             assert isinstance(operation, operation_pb2.Operation) and not operation.done
             assert operation.metadata.kind == "execute_path"
             watch = subprocess.Popen(
