@@ -80,15 +80,8 @@ grpc::Status CalibrationServiceImpl::ListCalibrations(
     grpc::ServerContext*, const cell::v1::ListCalibrationsRequest* request,
     cell::v1::ListCalibrationsResponse* response) {
   return Handle("CalibrationService.ListCalibrations", ctx_.gate, [&] {
-    if (request->page_size() < 0) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_SIZE",
-                  fmt::format("page_size must not be negative, got {}", request->page_size()),
-                  "page_size");
-    }
+    const storage::PageRequest page = PageOf(request->page_size(), request->page_token());
     const auto kind = CalibrationKindFromProto(request->kind(), "kind");
-    storage::PageRequest page;
-    page.page_size = request->page_size();
-    page.page_token = request->page_token();
     const auto result = ctx_.cell.WithDatabase(
         [&](storage::Database& db) { return storage::CalibrationRepository(db).List(page, kind); });
     for (const auto& c : result.items) *response->add_calibrations() = ToProto(c);

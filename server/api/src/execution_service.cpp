@@ -41,14 +41,7 @@ grpc::Status ExecutionServiceImpl::ListRuns(grpc::ServerContext*,
                                             const cell::v1::ListRunsRequest* request,
                                             cell::v1::ListRunsResponse* response) {
   return Handle("ExecutionService.ListRuns", ctx_.gate, [&] {
-    if (request->page_size() < 0) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_SIZE",
-                  fmt::format("page_size must not be negative, got {}", request->page_size()),
-                  "page_size");
-    }
-    storage::PageRequest page;
-    page.page_size = request->page_size();
-    page.page_token = request->page_token();
+    const storage::PageRequest page = PageOf(request->page_size(), request->page_token());
     std::optional<std::string> path;
     if (!request->path().empty()) path = ParseResourceName(request->path(), "paths", "path");
     const auto result = ctx_.cell.WithDatabase(

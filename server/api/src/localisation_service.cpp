@@ -9,21 +9,6 @@
 
 namespace cellsrv::api {
 
-namespace {
-
-storage::PageRequest PageOf(std::int32_t page_size, const std::string& page_token) {
-  if (page_size < 0) {
-    throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_SIZE",
-                fmt::format("page_size must not be negative, got {}", page_size), "page_size");
-  }
-  storage::PageRequest page;
-  page.page_size = page_size;
-  page.page_token = page_token;
-  return page;
-}
-
-}  // namespace
-
 void LocalisationServiceImpl::RegisterResults(OperationResults& results) {
   results.Register<ReferencePartResult, cell::v1::CreateReferencePartResult>(
       [](const ReferencePartResult& r) { return ToProto(r); });

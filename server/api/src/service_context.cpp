@@ -38,6 +38,17 @@ std::int64_t StreamLimit(std::int64_t max_messages) {
   return max_messages;
 }
 
+storage::PageRequest PageOf(std::int32_t page_size, const std::string& page_token) {
+  if (page_size < 0) {
+    throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_SIZE",
+                fmt::format("page_size must not be negative, got {}", page_size), "page_size");
+  }
+  storage::PageRequest page;
+  page.page_size = page_size;
+  page.page_token = page_token;
+  return page;
+}
+
 void ThrowShuttingDown(const std::string& what) {
   throw Error(
       ErrorCode::kUnavailable, "SHUTTING_DOWN",

@@ -47,14 +47,7 @@ grpc::Status TeachingServiceImpl::ListEdgeModels(grpc::ServerContext*,
                                                  const cell::v1::ListEdgeModelsRequest* request,
                                                  cell::v1::ListEdgeModelsResponse* response) {
   return Handle("TeachingService.ListEdgeModels", ctx_.gate, [&] {
-    if (request->page_size() < 0) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_SIZE",
-                  fmt::format("page_size must not be negative, got {}", request->page_size()),
-                  "page_size");
-    }
-    storage::PageRequest page;
-    page.page_size = request->page_size();
-    page.page_token = request->page_token();
+    const storage::PageRequest page = PageOf(request->page_size(), request->page_token());
     const auto result = ctx_.cell.WithDatabase(
         [&](storage::Database& db) { return storage::EdgeModelRepository(db).List(page); });
     for (const storage::EdgeModel& m : result.items) {
@@ -231,11 +224,7 @@ grpc::Status TeachingServiceImpl::ListPaths(grpc::ServerContext*,
                                             const cell::v1::ListPathsRequest* request,
                                             cell::v1::ListPathsResponse* response) {
   return Handle("TeachingService.ListPaths", ctx_.gate, [&] {
-    if (request->page_size() < 0) {
-      throw Error(ErrorCode::kInvalidArgument, "INVALID_PAGE_SIZE",
-                  fmt::format("page_size must not be negative, got {}", request->page_size()),
-                  "page_size");
-    }
+    const storage::PageRequest page = PageOf(request->page_size(), request->page_token());
     std::optional<storage::PathKind> kind;
     switch (request->kind()) {
       case cell::v1::PATH_KIND_UNSPECIFIED:
@@ -251,9 +240,6 @@ grpc::Status TeachingServiceImpl::ListPaths(grpc::ServerContext*,
                     fmt::format("kind = {} is not a PathKind", static_cast<int>(request->kind())),
                     "kind");
     }
-    storage::PageRequest page;
-    page.page_size = request->page_size();
-    page.page_token = request->page_token();
     const auto result = ctx_.cell.WithDatabase(
         [&](storage::Database& db) { return storage::PathRepository(db).List(page, kind); });
     for (const storage::Path& p : result.items) *response->add_paths() = ToProto(p, nullptr);

@@ -11,6 +11,7 @@
 #include "cellsrv/api/operation_results.h"
 #include "cellsrv/api/status.h"
 #include "cellsrv/cell/cell.h"
+#include "cellsrv/storage/resources.h"
 
 namespace cellsrv::api {
 
@@ -33,6 +34,8 @@ CommandContext CommandFrom(const grpc::ServerContext& context);
 /// Validates a stream request's `max_messages` (0: unlimited; the whole int64 range is taken
 /// as it is, never narrowed) and returns it.
 std::int64_t StreamLimit(std::int64_t max_messages);
+/// A List request's page; kInvalidArgument INVALID_PAGE_SIZE (field page_size) when negative.
+storage::PageRequest PageOf(std::int32_t page_size, const std::string& page_token);
 
 /// Throws Error kUnavailable (SHUTTING_DOWN): a stream or wait that the shutdown ends.
 [[noreturn]] void ThrowShuttingDown(const std::string& what);
