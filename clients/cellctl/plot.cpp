@@ -27,17 +27,6 @@ const cv::Scalar kGrey(110, 110, 110);
 const cv::Scalar kGrid(228, 228, 228);
 const cv::Scalar kSeries(200, 60, 0);
 
-enum class Anchor { kLeft, kCentre, kRight };
-
-void Text(cv::Mat& img, const std::string& text, cv::Point at, Anchor anchor, double scale = 0.5,
-          const cv::Scalar& colour = kBlack) {
-  int baseline = 0;
-  const cv::Size size = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &baseline);
-  if (anchor == Anchor::kCentre) at.x -= size.width / 2;
-  if (anchor == Anchor::kRight) at.x -= size.width;
-  cv::putText(img, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv::LINE_AA);
-}
-
 // A text cut to `max_chars`, with "..." when it was longer.
 std::string Cut(const std::string& text, std::size_t max_chars) {
   return text.size() <= max_chars ? text : text.substr(0, max_chars - 3) + "...";
@@ -83,6 +72,36 @@ Range AxisRange(std::optional<double> lo, std::optional<double> hi, double data_
 int Pixel(double v) { return static_cast<int>(std::lround(std::clamp(v, -4.0 * kW, 5.0 * kW))); }
 
 }  // namespace
+
+void Text(cv::Mat& img, const std::string& text, cv::Point at, Anchor anchor, double scale,
+          const cv::Scalar& colour) {
+  int baseline = 0;
+  const cv::Size size = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &baseline);
+  if (anchor == Anchor::kCentre) at.x -= size.width / 2;
+  if (anchor == Anchor::kRight) at.x -= size.width;
+  cv::putText(img, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv::LINE_AA);
+}
+
+bool WritePng(const cv::Mat& image, const std::string& path, std::string& error) {
+  std::vector<unsigned char> png;
+  try {
+    if (!cv::imencode(".png", image, png)) {
+      error = "the PNG encoder failed";
+      return false;
+    }
+  } catch (const cv::Exception& e) {
+    error = e.what();
+    return false;
+  }
+  std::ofstream file(path, std::ios::binary | std::ios::trunc);
+  file.write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
+  file.close();
+  if (!file) {
+    error = "cannot write " + path;
+    return false;
+  }
+  return true;
+}
 
 bool WriteLinePlotPng(const std::string& path, const LinePlot& plot, std::string& error) {
   cv::Mat img(kH, kW, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -152,24 +171,7 @@ bool WriteLinePlotPng(const std::string& path, const LinePlot& plot, std::string
   Text(img, Cut(plot.title, 80), {8, 24}, Anchor::kLeft, 0.62);
   if (!plot.subtitle.empty()) Text(img, Cut(plot.subtitle, 115), {8, 48}, Anchor::kLeft, 0.48);
 
-  std::vector<unsigned char> png;
-  try {
-    if (!cv::imencode(".png", img, png)) {
-      error = "the PNG encoder failed";
-      return false;
-    }
-  } catch (const cv::Exception& e) {
-    error = e.what();
-    return false;
-  }
-  std::ofstream file(path, std::ios::binary | std::ios::trunc);
-  file.write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
-  file.close();
-  if (!file) {
-    error = "cannot write " + path;
-    return false;
-  }
-  return true;
+  return WritePng(img, path, error);
 }
 
 }  // namespace cellctl

@@ -8,7 +8,17 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
 namespace cellctl {
+
+/// A line of text in a PNG, anchored at its left end, its centre or its right end.
+enum class Anchor { kLeft, kCentre, kRight };
+void Text(cv::Mat& img, const std::string& text, cv::Point at, Anchor anchor, double scale = 0.5,
+          const cv::Scalar& colour = cv::Scalar(0, 0, 0));
+
+/// Encodes `image` as PNG into the file `path`; false with `error` set when it cannot.
+bool WritePng(const cv::Mat& image, const std::string& path, std::string& error);
 
 /// The size of the PNG that WriteLinePlotPng writes [px].
 inline constexpr int kPlotPngWidthPx = 960;

@@ -23,6 +23,7 @@
 
 #include "client.h"
 #include "output.h"
+#include "plot.h"
 
 namespace cellctl {
 
@@ -363,18 +364,6 @@ std::string SizeFigure(const v1::EdgeModel& m) {
   }
 }
 
-// A line of text in the PNG, anchored at its left end, its centre (`centre`) or its right end.
-enum class Anchor { kLeft, kCentre, kRight };
-
-void Text(cv::Mat& img, const std::string& text, cv::Point at, Anchor anchor, double scale = 0.5,
-          const cv::Scalar& colour = cv::Scalar(0, 0, 0)) {
-  int baseline = 0;
-  const cv::Size size = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &baseline);
-  if (anchor == Anchor::kCentre) at.x -= size.width / 2;
-  if (anchor == Anchor::kRight) at.x -= size.width;
-  cv::putText(img, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv::LINE_AA);
-}
-
 // The PNG's colours (BGR) and marks.
 const cv::Scalar kBlack(0, 0, 0);
 const cv::Scalar kGrid(225, 225, 225);
@@ -709,24 +698,7 @@ bool DrawPng(const std::string& path, const std::string& title, const v1::Profil
     Text(img, "search window", {lx + 16, ly}, Anchor::kLeft, 0.45);
   }
 
-  std::vector<unsigned char> png;
-  try {
-    if (!cv::imencode(".png", img, png)) {
-      error = "the PNG encoder failed";
-      return false;
-    }
-  } catch (const cv::Exception& e) {
-    error = e.what();
-    return false;
-  }
-  std::ofstream file(path, std::ios::binary | std::ios::trunc);
-  file.write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
-  file.close();
-  if (!file) {
-    error = "cannot write " + path;
-    return false;
-  }
-  return true;
+  return WritePng(img, path, error);
 }
 
 }  // namespace
