@@ -40,7 +40,7 @@ using ::testing::HasSubstr;
 
 constexpr std::array<const char*, 2> kToolCameras = {"tool_a", "tool_b"};
 // The tool-tip calibration area both tool cameras look at (DefaultMockCameras).
-const Eigen::Vector3d kCalibrationArea(400.0, -250.0, 200.0);
+const Eigen::Vector3d kCalibrationArea(330.0, -250.0, 60.0);
 
 // The tool pointing down (its +z, out of the tip, along world -z), then tilted by `tilt_deg`
 // about the world axis `axis`.

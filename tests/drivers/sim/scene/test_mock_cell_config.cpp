@@ -504,7 +504,7 @@ TEST(MockCellConfigTest, TheToolCamerasSeeThePhysicalToolWhereItTrulyIs) {
   // The controller believes the tool is the physical one: its TCP goes to the calibration area.
   robot.SetTool(Pose::FromIsometry(cell.Truth().T_wrist_tool()));
   Pose target;
-  target.position_mm = Eigen::Vector3d(400.0, -250.0, 200.0);
+  target.position_mm = Eigen::Vector3d(330.0, -250.0, 60.0);
   target.orientation = Eigen::AngleAxisd(kPi, Eigen::Vector3d::UnitY());
   robot.MoveJointsToPose(target, JointMotion{});
   ASSERT_TRUE(robot.WaitMotionDone(std::chrono::seconds(30)));
