@@ -24,7 +24,6 @@ import json
 import math
 import re
 import struct
-import subprocess
 import time
 import zlib
 from pathlib import Path
@@ -36,10 +35,14 @@ import pytest
 from cellclient import (
     POSE_COLUMNS, CellClient, CellError, path_rows, unpack_response, write_path)
 from cellclient.testing import (
-    KINEMATIC_ERRORS_OFF_TOML, ServerProcess, binary_from_env, running_server,
+    KINEMATIC_ERRORS_OFF_TOML, ServerProcess, running_server,
     write_mock_cell_config)
 from cell.v1 import (
     geometry_pb2, operation_pb2, robot_service_pb2, sensor_service_pb2, teaching_service_pb2)
+
+# The geometry, the cell's clock and cellctl are shared with the other client tests.
+from mockcell import (add, apply, cell_seconds, cellctl, cross, dot, matmul, rotation, scale, sub,
+                      transpose, unit, wrist_tool, xyz)
 
 #: Simulated seconds per wall second (module docstring).
 REAL_TIME_FACTOR = 20.0
@@ -70,37 +73,6 @@ Mat = Tuple[Vec, Vec, Vec]  # rows
 # -- geometry (no numpy on Debian's python3 here) ---------------------------------------------
 
 
-def sub(a: Sequence[float], b: Sequence[float]) -> Vec:
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def add(a: Sequence[float], b: Sequence[float]) -> Vec:
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-
-
-def scale(a: Sequence[float], k: float) -> Vec:
-    return (a[0] * k, a[1] * k, a[2] * k)
-
-
-def dot(a: Sequence[float], b: Sequence[float]) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def cross(a: Sequence[float], b: Sequence[float]) -> Vec:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def unit(a: Sequence[float]) -> Vec:
-    return scale(a, 1.0 / math.sqrt(dot(a, a)))
-
-
-def rotation(q: "geometry_pb2.Quaternion") -> Mat:
-    w, x, y, z = q.w, q.x, q.y, q.z
-    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
-
-
 def quaternion(r: Mat) -> Tuple[float, float, float, float]:
     """The unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method)."""
     t = r[0][0] + r[1][1] + r[2][2]
@@ -115,24 +87,6 @@ def quaternion(r: Mat) -> Tuple[float, float, float, float]:
     v[j] = (r[j][i] + r[i][j]) / s
     v[k] = (r[k][i] + r[i][k]) / s
     return ((r[k][j] - r[j][k]) / s, v[0], v[1], v[2])
-
-
-def apply(r: Mat, v: Sequence[float]) -> Vec:
-    return (dot(r[0], v), dot(r[1], v), dot(r[2], v))
-
-
-def transpose(r: Mat) -> Mat:
-    return ((r[0][0], r[1][0], r[2][0]), (r[0][1], r[1][1], r[2][1]),
-            (r[0][2], r[1][2], r[2][2]))
-
-
-def matmul(a: Mat, b: Mat) -> Mat:
-    bt = transpose(b)
-    return tuple(tuple(dot(row, col) for col in bt) for row in a)  # type: ignore[return-value]
-
-
-def xyz(v: "geometry_pb2.Vector3Mm") -> Vec:
-    return (v.x_mm, v.y_mm, v.z_mm)
 
 
 def distance_to_polyline(q: Sequence[float], points: Sequence[Vec]) -> float:
@@ -188,20 +142,6 @@ class Part:
                                  orientation=geometry_pb2.Quaternion(w=w, x=qx, y=qy, z=qz))
 
 
-def wrist_tool(cell: CellClient) -> Tuple[Mat, Vec]:
-    """The controller's T_wrist_tool, from the reported flange and tool poses."""
-    state = cell.get_robot_state().state
-    rw, tw = rotation(state.base_wrist_pose.orientation), xyz(state.base_wrist_pose.position)
-    rt, tt = rotation(state.base_tool_pose.orientation), xyz(state.base_tool_pose.position)
-    rwt = transpose(rw)
-    return matmul(rwt, rt), apply(rwt, sub(tt, tw))
-
-
-def cell_seconds(cell: CellClient) -> float:
-    t = cell.get_sim_clock().cell_time
-    return t.seconds + t.nanos * 1e-9
-
-
 def look_at(cell: CellClient, part: Part, i: int) -> "sensor_service_pb2.Profile":
     """Moves the laser onto the feature at point ``i``, lets the arm settle and takes one
     profile (which is then the scanner's latest)."""
@@ -213,15 +153,6 @@ def look_at(cell: CellClient, part: Part, i: int) -> "sensor_service_pb2.Profile
         while cell_seconds(cell) < settled:
             time.sleep(0.01)
         return cell.trigger_profile().profile
-
-
-def cellctl(server: ServerProcess, *args: str,
-            timeout_s: float = 300.0) -> "subprocess.CompletedProcess[str]":
-    """Runs cellctl against ``server`` (output captured, not a terminal)."""
-    return subprocess.run(
-        [str(binary_from_env("CELLCTL")), "--address", server.address,
-         "--client-name", "test-cellctl", *args],
-        capture_output=True, text=True, timeout=timeout_s, check=False)
 
 
 def read_png(path: Path) -> Tuple[int, int, List[bytes]]:
