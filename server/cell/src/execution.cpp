@@ -476,18 +476,8 @@ OperationSnapshot Cell::StartExecutePath(const ExecuteRequest& request,
             context.ReportProgress("retracting", 97.0);
             MoveWristTo(context, retract * T_wrist_tool.inverse(), true, 25.0, "the retract");
           } catch (const std::exception& e) {
-            // Nothing is left moving or running; what was measured is kept with the reason.
-            robot.Stop();
-            robot.WaitMotionDone(std::chrono::seconds(5));
-            if (scanner.state() == Lifecycle::kActive &&
-                scanner.mode() == ScannerMode::kFreeRunning) {
-              scanner.StopFreeRunning();
-            }
-            try {
-              robot.SetTool(previous_tool);
-            } catch (const std::exception& restore) {
-              spdlog::error("the execution could not restore the tool: {}", restore.what());
-            }
+            // What was measured is kept with the reason.
+            StopAndRestoreTool(previous_tool, "the execution");
             feed->Finish();
             if (moved) {
               const auto* error = dynamic_cast<const Error*>(&e);

@@ -58,6 +58,21 @@ RobotState Cell::WaitForMotion(
   return s;
 }
 
+void Cell::StopAndRestoreTool(const Pose& tool, const char* what) {
+  Robot& robot = hardware_->robot();
+  ProfileScanner& scanner = hardware_->scanner();
+  robot.Stop();
+  robot.WaitMotionDone(std::chrono::seconds(5));
+  if (scanner.state() == Lifecycle::kActive && scanner.mode() == ScannerMode::kFreeRunning) {
+    scanner.StopFreeRunning();
+  }
+  try {
+    robot.SetTool(tool);
+  } catch (const std::exception& e) {
+    spdlog::error("{} could not restore the tool: {}", what, e.what());
+  }
+}
+
 OperationSnapshot Cell::StartMoveTo(const MoveRequest& request, const CommandContext& command) {
   const bool to_pose = std::holds_alternative<Pose>(request.target);
   if (request.linear && !to_pose) {

@@ -283,18 +283,7 @@ OperationSnapshot Cell::StartTeachFinePath(const FineTeachRequest& request,
             check_scanner();
             scanner.StopFreeRunning();
           } catch (...) {
-            // Nothing is left moving or running, and the controller gets its tool back.
-            robot.Stop();
-            robot.WaitMotionDone(std::chrono::seconds(5));
-            if (scanner.state() == Lifecycle::kActive &&
-                scanner.mode() == ScannerMode::kFreeRunning) {
-              scanner.StopFreeRunning();
-            }
-            try {
-              robot.SetTool(tool);
-            } catch (const std::exception& e) {
-              spdlog::error("fine teaching could not restore the tool: {}", e.what());
-            }
+            StopAndRestoreTool(tool, "fine teaching");
             throw;
           }
           robot.SetTool(tool);

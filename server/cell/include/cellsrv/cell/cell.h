@@ -496,6 +496,10 @@ class Cell {
                                                     double last_percent, bool require_points,
                                                     std::vector<KeyAreaScan>* figures);
 
+  // After a procedure that moved with its own tool and the scanner free-running failed: nothing
+  // is left moving or running, and the controller gets `tool` back (a failure to set it is
+  // logged, naming `what`).
+  void StopAndRestoreTool(const Pose& tool, const char* what);
   // Waits until the robot ends motion `motion_id`; stops it when the operation is cancelled.
   // Reports `progress` as the stage "moving" (or "stopping"); a procedure that keeps its own
   // stage returns nullopt.
