@@ -106,8 +106,8 @@ struct ToolCalibrationRequest {
   std::optional<Eigen::Vector3d> station_mm;  ///< Unset: CalibrationSetup's.
   /// The first estimate of the tip; unset: CalibrationSetup::tool_drawing.
   std::optional<Pose> initial_T_wrist_tool;
-  int small_rotations = 4;                     ///< 3 to 12.
-  double small_rotation_rad = DegToRad(5.0);   ///< [1, 10 deg].
+  int small_rotations = 4;                    ///< 3 to 12.
+  double small_rotation_rad = DegToRad(5.0);  ///< [1, 10 deg].
   /// The final rotations about the tip: CalibrationOrientations(large_rotations,
   /// large_rotation_rad), the laser calibration's set.
   int large_rotations = 8;                     ///< 3 to kMaxCalibrationOrientations.
