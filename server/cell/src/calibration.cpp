@@ -21,6 +21,8 @@ namespace {
 // Speed of the moves between sweeps and poses [mm/s].
 constexpr double kTransferSpeedMmPerS = 50.0;
 constexpr double kDescentSpeedMmPerS = 25.0;
+// Joint speed of a leg made as a joint move, a fraction of each joint's maximum.
+constexpr double kLegSpeedFraction = 0.1;
 
 }  // namespace
 
@@ -90,9 +92,21 @@ void Cell::ApproachWrist(OperationContext& context, const Eigen::Isometry3d& T_b
       Eigen::AngleAxisd(now.rotation().transpose() * T_base_wrist.rotation()).angle() < 1e-6) {
     return;
   }
-  MoveWristTo(context, up * now, true, kTransferSpeedMmPerS, "the retract");
+  // The short straight legs up and down; one the controller refuses at a wrist singularity
+  // (checked before it moves) is made as a joint move, which for a few centimetres is nearly
+  // straight and passes the singularity by turning the wrist.
+  const auto leg = [&](const Eigen::Isometry3d& target, double speed, const std::string& what) {
+    try {
+      MoveWristTo(context, target, true, speed, what);
+    } catch (const DriverError& e) {
+      if (e.reason() != DriverErrorReason::kSingular) throw;
+      spdlog::info("{} as a joint move: {}", what, e.what());
+      MoveWristTo(context, target, false, kLegSpeedFraction, what);
+    }
+  };
+  leg(up * now, kTransferSpeedMmPerS, "the retract");
   MoveWristTo(context, up * T_base_wrist, false, 0.25, "the transfer");
-  MoveWristTo(context, T_base_wrist, true, kDescentSpeedMmPerS, "the approach");
+  leg(T_base_wrist, kDescentSpeedMmPerS, "the approach");
 }
 
 LaserSweepRecord Cell::SweepLaser(OperationContext& context, const Eigen::Isometry3d& start,

@@ -236,12 +236,27 @@ std::vector<localisation::ScanCloud> Cell::ScanKeyAreas(
     // before it moves along it).
     SweepSequences sequences;
     const bool turn_first = !UnreachableEnd(planned, T_wrist_laser).empty();
+    // A sweep the arm refuses both ways (at a wrist singularity from the configuration the
+    // earlier sweeps left it in) ends the operation with the reason, like one out of reach.
+    const auto refused = [&](const DriverError& e) {
+      return Error(ErrorCode::kFailedPrecondition, "KEY_AREA_UNREACHABLE",
+                   fmt::format("the sweep of key area \"{}\" is out of reach from the arm's "
+                               "configuration ({}), with the laser turned too; nothing was stored",
+                               area.name, e.what()),
+                   "key_areas");
+    };
     try {
       sequences = sweep(turn_first ? Turned(planned) : planned);
     } catch (const DriverError& e) {
-      if (turn_first || e.reason() != DriverErrorReason::kSingular) throw;
+      if (e.reason() != DriverErrorReason::kSingular) throw;
+      if (turn_first) throw refused(e);
       spdlog::info("key area \"{}\": {}; sweeping it with the laser turned", area.name, e.what());
-      sequences = sweep(Turned(planned));
+      try {
+        sequences = sweep(Turned(planned));
+      } catch (const DriverError& again) {
+        if (again.reason() != DriverErrorReason::kSingular) throw;
+        throw refused(again);
+      }
     }
     KeyAreaScan f;
     f.key_area = area.name;
