@@ -32,18 +32,6 @@ std::string Cut(const std::string& text, std::size_t max_chars) {
   return text.size() <= max_chars ? text : text.substr(0, max_chars - 3) + "...";
 }
 
-// 1, 2 or 5 times a power of ten, at least `raw`.
-double NiceStep(double raw) {
-  const double power = std::pow(10.0, std::floor(std::log10(raw)));
-  const double m = raw / power;
-  return (m <= 1.0 ? 1.0 : m <= 2.0 ? 2.0 : m <= 5.0 ? 5.0 : 10.0) * power;
-}
-
-// Decimals that tell ticks `step` apart.
-int StepDecimals(double step) {
-  return std::max(0, static_cast<int>(-std::floor(std::log10(step) + 1e-9)));
-}
-
 std::string TickText(double value, int decimals) {
   return fmt::format("{:.{}f}", std::abs(value) < 1e-12 ? 0.0 : value, decimals);
 }
@@ -72,6 +60,16 @@ Range AxisRange(std::optional<double> lo, std::optional<double> hi, double data_
 int Pixel(double v) { return static_cast<int>(std::lround(std::clamp(v, -4.0 * kW, 5.0 * kW))); }
 
 }  // namespace
+
+double NiceStep(double raw) {
+  const double power = std::pow(10.0, std::floor(std::log10(raw)));
+  const double m = raw / power;
+  return (m <= 1.0 ? 1.0 : m <= 2.0 ? 2.0 : m <= 5.0 ? 5.0 : 10.0) * power;
+}
+
+int StepDecimals(double step) {
+  return std::max(0, static_cast<int>(-std::floor(std::log10(step) + 1e-9)));
+}
 
 void Text(cv::Mat& img, const std::string& text, cv::Point at, Anchor anchor, double scale,
           const cv::Scalar& colour) {

@@ -17,6 +17,11 @@ enum class Anchor { kLeft, kCentre, kRight };
 void Text(cv::Mat& img, const std::string& text, cv::Point at, Anchor anchor, double scale = 0.5,
           const cv::Scalar& colour = cv::Scalar(0, 0, 0));
 
+/// A tick spacing of 1, 2 or 5 times a power of ten, at least `raw` (> 0).
+double NiceStep(double raw);
+/// Decimals that tell ticks `step` apart.
+int StepDecimals(double step);
+
 /// Encodes `image` as PNG into the file `path`; false with `error` set when it cannot.
 bool WritePng(const cv::Mat& image, const std::string& path, std::string& error);
 

@@ -187,18 +187,6 @@ Box DrawnBox(const std::vector<std::pair<double, double>>& points, const Drawn& 
   return box;
 }
 
-// A tick spacing of 1, 2 or 5 times a power of ten, at least `raw`.
-double NiceStep(double raw) {
-  const double power = std::pow(10.0, std::floor(std::log10(raw)));
-  const double m = raw / power;
-  return (m <= 1.0 ? 1.0 : m <= 2.0 ? 2.0 : m <= 5.0 ? 5.0 : 10.0) * power;
-}
-
-// Decimals that tell ticks `step` apart.
-int StepDecimals(double step) {
-  return std::max(0, static_cast<int>(-std::floor(std::log10(step) + 1e-9)));
-}
-
 std::string TickText(double value, int decimals) {
   return fmt::format("{:.{}f}", std::abs(value) < 1e-9 ? 0.0 : value, decimals);
 }
